@@ -1,0 +1,312 @@
+r"""Simulated photonic chips: the paper's 3-stage circuit and N x N meshes.
+
+Physics (DESIGN.md): heater voltage -> power ``V^2/R`` -> phase
+``offset + eta (P_i + sum_j X_ij P_j)`` with an unknown offset and
+efficiency per heater and thermal crosstalk ``X``; a random-walk drift of
+the offsets; coupler splitting errors; transparent detectors with
+responsivity spread, dark current, shot and read noise, an ADC; a DAC on
+the heater voltages; coherent receivers with an unknown hybrid phase.
+All randomness comes from the ``numpy.random.Generator`` passed in.
+
+Ids (0-based, row 0 the top waveguide): heaters and their sections
+``mzi_c<col>_r<row>_phi|theta``, the input generator's ``gen_r0_psi`` and
+the output screen's ``out_r<m>_delta``; detectors ``in_r<m>`` (input
+waveguides), ``gen_r0_a1|a2`` (the paper's A1/A2), ``mzi_c<col>_r<row>_b2|c1|c2``
+and ``rx_r<m>_gp|gm|hp|hm`` for the receiver between outputs m and m+1.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .mesh import MeshLayout, MeshPhases, mesh_layout, propagate
+from .mzi import mzi_fields
+from .profiles import NoiseProfile
+from .validation import check_vector
+
+ELEMENTARY_CHARGE = 1.602176634e-19
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class Heater:
+    """One heater: ``kind`` is psi, phi, theta or screen; ``x, y`` in pitches."""
+
+    heater_id: str
+    kind: str
+    site: int
+    x: float
+    y: float
+
+
+@dataclass(frozen=True)
+class SectionWiring:
+    """The detectors one section's loop reads (never ground truth).
+
+    ``sensor / (total[0] + total[1])`` is its PR. ``amplitude_detectors``
+    gives the amplitude of its sinusoid: for a phi section the two detectors
+    upstream that measure its inputs (``sqrt(P1 P2)/(P1 + P2)``), for a
+    theta section its own B2, C1, C2 (``sqrt(P_B2 (P_T - P_B2))/P_T``), for
+    the psi loop none (fed from one port, the amplitude is 1/2).
+    """
+
+    section_id: str
+    kind: str
+    heater: int
+    sensor: int
+    total: tuple[int, int]
+    amplitude_detectors: tuple[int, ...]
+
+
+@dataclass(frozen=True)
+class GroundTruth:
+    """What really happens on the chip: for evaluation only, never for control."""
+
+    heater_phases: FloatArray
+    heater_powers_w: FloatArray
+    unitary: NDArray[np.complex128]
+    input_fields: NDArray[np.complex128]
+    output_fields: NDArray[np.complex128]
+
+
+class Chip:
+    """A seeded simulated chip with ``step(heater_voltages, dt) -> currents``."""
+
+    def __init__(self, layout: MeshLayout, profile: NoiseProfile, rng: np.random.Generator,
+                 input_stage: str = 'modulators', output_screen: bool = True) -> None:
+        if input_stage not in ('modulators', 'generator'):
+            raise ValueError(f'unknown input stage {input_stage!r}: allowed are '
+                             'modulators, generator')
+        if input_stage == 'generator' and layout.n_modes != 2:
+            raise ValueError('the generator input stage feeds 2 modes only')
+        self.layout = layout
+        self.profile = profile
+        self.rng = rng
+        self.input_stage = input_stage
+        self.n_modes = layout.n_modes
+        self.laser_on = True
+        self.time_s = 0.0
+        self._build_heaters(output_screen)
+        self._build_detectors()
+        self._sample_device()
+        self._input_vector = np.zeros(self.n_modes, dtype=complex)
+        self._input_vector[0] = 1.0
+        self._powers = np.zeros(len(self.heaters))
+        self._phases = self._offsets.copy()
+        self._last_fields: dict[str, NDArray[np.complex128]] = {}
+
+    @classmethod
+    def mesh(cls, n_modes: int, topology: str, profile: NoiseProfile,
+             rng: np.random.Generator) -> 'Chip':
+        """Build an N x N chip: modulators, mesh, output phase screen, receivers."""
+        return cls(mesh_layout(n_modes, topology), profile, rng)
+
+    @classmethod
+    def paper(cls, profile: NoiseProfile, rng: np.random.Generator) -> 'Chip':
+        """Build the paper's chip (Fig. 4): psi generator, one gate, one receiver."""
+        return cls(mesh_layout(2, 'clements'), profile, rng, input_stage='generator',
+                   output_screen=False)
+
+    # Construction ------------------------------------------------------
+    def _build_heaters(self, output_screen: bool) -> None:
+        heaters = []
+        if self.input_stage == 'generator':
+            heaters.append(Heater('gen_r0_psi', 'psi', -1, -1.0, 0.0))
+        for index, site in enumerate(self.layout.sites):
+            heaters.append(Heater(f'{site.name}_phi', 'phi', index, 2.0 * site.column,
+                                  site.row + 1.0))
+            heaters.append(Heater(f'{site.name}_theta', 'theta', index,
+                                  2.0 * site.column + 1.0, float(site.row)))
+        if output_screen:
+            x = 2.0 * self.layout.n_columns
+            heaters += [Heater(f'out_r{m}_delta', 'screen', -1, x, float(m))
+                        for m in range(self.n_modes)]
+        self.heaters = tuple(heaters)
+        self.heater_ids = tuple(h.heater_id for h in heaters)
+        kinds = np.array([h.kind for h in heaters])
+        self._psi = np.flatnonzero(kinds == 'psi')
+        self._phi = np.flatnonzero(kinds == 'phi')
+        self._theta = np.flatnonzero(kinds == 'theta')
+        self._screen = np.flatnonzero(kinds == 'screen')
+
+    def _build_detectors(self) -> None:
+        ids: list[str] = []
+        if self.input_stage == 'generator':
+            ids += ['gen_r0_a1', 'gen_r0_a2']
+        else:
+            ids += [f'in_r{m}' for m in range(self.n_modes)]
+        last_on_mode = list(range(self.n_modes))
+        sections = []
+        heater_index = {h: i for i, h in enumerate(self.heater_ids)}
+        if self.input_stage == 'generator':
+            sections.append(SectionWiring('gen_r0_psi', 'psi', heater_index['gen_r0_psi'], 0,
+                                          (0, 1), ()))
+        for site in self.layout.sites:
+            base = len(ids)
+            ids += [f'{site.name}_b2', f'{site.name}_c1', f'{site.name}_c2']
+            b2, c1, c2 = base, base + 1, base + 2
+            upstream = (last_on_mode[site.row], last_on_mode[site.row + 1])
+            sections.append(SectionWiring(f'{site.name}_phi', 'phi',
+                                          heater_index[f'{site.name}_phi'], b2, (c1, c2),
+                                          upstream))
+            sections.append(SectionWiring(f'{site.name}_theta', 'theta',
+                                          heater_index[f'{site.name}_theta'], c1, (c1, c2),
+                                          (b2, c1, c2)))
+            last_on_mode[site.row], last_on_mode[site.row + 1] = c1, c2
+        self.n_transparent = len(ids)
+        for m in range(self.n_modes - 1):
+            ids += [f'rx_r{m}_{k}' for k in ('gp', 'gm', 'hp', 'hm')]
+        self.detector_ids = tuple(ids)
+        self.sections = tuple(sections)
+
+    def _sample_device(self) -> None:
+        p, rng = self.profile, self.rng
+        n_h = len(self.heaters)
+        self._offsets = rng.uniform(0.0, 2 * np.pi, n_h)
+        self._efficiency = (2 * np.pi / p.power_per_2pi_w) * (
+            1 + p.efficiency_spread * rng.standard_normal(n_h))
+        self._resistance = p.heater_resistance_ohm * (
+            1 + p.heater_resistance_spread * rng.standard_normal(n_h))
+        xy = np.array([[h.x, h.y] for h in self.heaters])
+        distance = np.linalg.norm(xy[:, None, :] - xy[None, :, :], axis=-1)
+        crosstalk = p.crosstalk_nearest * np.exp(-(distance - 1.0) / p.crosstalk_decay)
+        crosstalk[(distance == 0) | (distance > 2.5)] = 0.0
+        self._crosstalk = crosstalk
+        n_sites = len(self.layout.sites)
+        self._coupler_errors = p.coupler_error_rad * rng.standard_normal((n_sites, 2))
+        self._generator_errors = p.coupler_error_rad * rng.standard_normal(2)
+        n_t = self.n_transparent
+        n_rx = len(self.detector_ids) - n_t
+        responsivity = np.empty(len(self.detector_ids))
+        responsivity[:n_t] = p.responsivity_a_per_w * (
+            1 + p.responsivity_spread * rng.standard_normal(n_t))
+        responsivity[n_t:] = p.receiver_responsivity_a_per_w * (
+            1 + p.receiver_imbalance * rng.standard_normal(n_rx))
+        self._responsivity = responsivity
+        self._dark = np.zeros(len(self.detector_ids))
+        self._dark[:n_t] = p.dark_current_a * np.abs(
+            1 + p.dark_current_spread * rng.standard_normal(n_t))
+        self._receiver_offsets = (rng.uniform(0, 2 * np.pi, self.n_modes - 1)
+                                  if p.receiver_phase_offset else np.zeros(self.n_modes - 1))
+
+    # Inputs -------------------------------------------------------------
+    def set_input_vector(self, vector: ArrayLike) -> NDArray[np.complex128]:
+        """Set the modulators (normalised, quantised); returns what is applied."""
+        if self.input_stage != 'modulators':
+            raise ValueError('this chip makes its input with the psi generator; '
+                             'set the input through heater gen_r0_psi')
+        applied = check_vector(vector, self.n_modes)
+        applied = applied / np.linalg.norm(applied)
+        bits = self.profile.modulator_bits
+        if bits is not None:
+            levels = 2 ** bits - 1
+            amplitude = np.round(np.abs(applied) * levels) / levels
+            phase = np.round(np.angle(applied) / (2 * np.pi) * (levels + 1)) / (levels + 1)
+            applied = amplitude * np.exp(2j * np.pi * phase)
+        self._input_vector = applied
+        return applied.copy()
+
+    def heater_voltages_for_powers(self, powers_w: ArrayLike) -> FloatArray:
+        """Voltages that give ``powers_w`` with the nominal resistance (what controllers do)."""
+        return np.sqrt(np.clip(np.asarray(powers_w, dtype=float), 0, None)
+                       * self.profile.heater_resistance_ohm)
+
+    # Dynamics -----------------------------------------------------------
+    def step(self, heater_voltages: ArrayLike, dt: float) -> FloatArray:
+        """Apply heater voltages, advance time by ``dt`` seconds, return detector currents (A)."""
+        if not dt > 0:
+            raise ValueError(f'dt must be a positive number of seconds, got {dt!r}')
+        volts = np.asarray(heater_voltages, dtype=float)
+        if volts.shape != (len(self.heaters),):
+            raise ValueError(f'expected {len(self.heaters)} heater voltages, got shape '
+                             f'{volts.shape}')
+        if not np.all(np.isfinite(volts)):
+            raise ValueError('heater voltages must be finite numbers')
+        p = self.profile
+        volts = np.clip(volts, 0.0, p.heater_v_max)
+        if p.dac_bits is not None:
+            levels = 2 ** p.dac_bits - 1
+            volts = np.round(volts / p.heater_v_max * levels) * p.heater_v_max / levels
+        self._powers = volts ** 2 / self._resistance
+        if p.drift_rad_per_sqrt_s > 0:
+            self._offsets += p.drift_rad_per_sqrt_s * np.sqrt(dt) * self.rng.standard_normal(
+                len(self.heaters))
+        self._phases = self._offsets + self._efficiency * (
+            self._powers + self._crosstalk @ self._powers)
+        self.time_s += dt
+        return self._read(self._optical_powers(), dt)
+
+    def _mesh_phases(self) -> MeshPhases:
+        screen = self._phases[self._screen] if self._screen.size else np.zeros(self.n_modes)
+        return MeshPhases(self.layout, self._phases[self._theta], self._phases[self._phi], screen)
+
+    def _inputs(self) -> NDArray[np.complex128]:
+        if not self.laser_on:
+            return np.zeros(self.n_modes, dtype=complex)
+        amplitude = np.sqrt(self.total_optical_power_w)
+        if self.input_stage == 'modulators':
+            return amplitude * self._input_vector
+        gen = mzi_fields(amplitude, 0.0, self._phases[self._psi[0]], 0.0,
+                         self._generator_errors[0], self._generator_errors[1])
+        return np.array([gen.c1, gen.c2], dtype=complex)
+
+    def _optical_powers(self) -> FloatArray:
+        inputs = self._inputs()
+        fields = propagate(self._mesh_phases(), inputs, self._coupler_errors)
+        self._last_fields = {'inputs': inputs, 'outputs': fields.outputs}
+        site_powers = np.stack([np.abs(fields.b2) ** 2, np.abs(fields.c1) ** 2,
+                                np.abs(fields.c2) ** 2], axis=1).ravel()
+        tap = np.sqrt(self.profile.receiver_tap) * fields.outputs
+        u = tap[:-1]
+        w = tap[1:] * np.exp(-1j * self._receiver_offsets)
+        receiver = np.stack([np.abs(u + 1j * w) ** 2, np.abs(u - 1j * w) ** 2,
+                             np.abs(u + w) ** 2, np.abs(u - w) ** 2], axis=1).ravel() / 4
+        return np.concatenate([np.abs(inputs) ** 2, site_powers, receiver])
+
+    def _read(self, optical_powers: FloatArray, dt: float) -> FloatArray:
+        p = self.profile
+        current = self._responsivity * optical_powers + self._dark
+        noise_var = np.full(current.shape, p.read_noise_a ** 2)
+        if p.shot_noise:
+            noise_var += 2 * ELEMENTARY_CHARGE * np.abs(current) / (2 * dt)
+        if np.any(noise_var > 0):
+            current = current + np.sqrt(noise_var) * self.rng.standard_normal(current.shape)
+        if p.adc_bits is not None:
+            n_t = self.n_transparent
+            lsb = self.adc_full_scale_a / 2 ** p.adc_bits
+            current[:n_t] = np.clip(np.round(current[:n_t] / lsb) * lsb, 0, self.adc_full_scale_a)
+        return current
+
+    @property
+    def total_optical_power_w(self) -> float:
+        """Light entering the chip: ``optical_power_w`` per input waveguide."""
+        inputs = 1 if self.input_stage == 'generator' else self.n_modes
+        return self.profile.optical_power_w * inputs
+
+    @property
+    def adc_full_scale_a(self) -> float:
+        """Front-end full scale: all the chip's light on one detector, plus headroom."""
+        p = self.profile
+        return p.adc_headroom * p.responsivity_a_per_w * self.total_optical_power_w
+
+    # Faults and ground truth ----------------------------------------------
+    def add_thermal_step(self, heater: int, phase_rad: float) -> None:
+        """Disturb one heater's phase offset by ``phase_rad`` (a thermal step)."""
+        self._offsets[heater] += phase_rad
+
+    def truth(self) -> GroundTruth:
+        """Ground truth after the last step: actual phases, unitary, fields."""
+        phases = self._mesh_phases()
+        unitary = propagate(phases, np.eye(self.n_modes, dtype=complex),
+                            self._coupler_errors).outputs
+        return GroundTruth(
+            heater_phases=self._phases.copy(),
+            heater_powers_w=self._powers.copy(),
+            unitary=unitary,
+            input_fields=self._last_fields.get('inputs', self._inputs()).copy(),
+            output_fields=self._last_fields.get('outputs',
+                                                np.zeros(self.n_modes, complex)).copy(),
+        )

@@ -1,0 +1,147 @@
+"""Vectorised closed-loop simulation of every section at once.
+
+This is the compute floor the ROS graph is measured against: the same chip
+model and the same control law, with no middleware in between.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .chip import Chip
+from .control import ControllerConfig, Measurement, SectionBank
+from .mesh import decompose
+from .metrics import fidelity, fidelity_free_output_phases
+from .programming import CalibrationChoice, ProgrammingPlan, choose_calibration_vector, \
+    plan_targets
+
+FloatArray = NDArray[np.float64]
+
+
+def measure_dark_currents(chip: Chip, samples: int, dt: float,
+                          voltages: ArrayLike | None = None) -> FloatArray:
+    """Average detector currents with the laser off (the paper subtracts them)."""
+    volts = np.zeros(len(chip.heaters)) if voltages is None else np.asarray(voltages)
+    chip.laser_on = False
+    try:
+        return np.mean([chip.step(volts, dt) for _ in range(samples)], axis=0)
+    finally:
+        chip.laser_on = True
+
+
+class ClosedLoop:
+    """A chip and a bank of section loops, stepped one sample at a time."""
+
+    def __init__(self, chip: Chip, config: ControllerConfig, dark_samples: int = 16,
+                 dt: float = 1e-3) -> None:
+        self.chip = chip
+        self.dt = dt
+        self.bank = SectionBank(config, len(chip.sections))
+        self.measurement = Measurement(chip.sections)
+        self._heater_of_section = np.array([s.heater for s in chip.sections], dtype=np.int64)
+        self.voltages = np.zeros(len(chip.heaters))
+        self.dark = (measure_dark_currents(chip, dark_samples, dt)
+                     if dark_samples else np.zeros(len(chip.detector_ids)))
+        self.ticks = 0
+        self.last_pr = np.full(len(chip.sections), np.nan)
+
+    @property
+    def section_ids(self) -> list[str]:
+        """Section ids in bank order."""
+        return [s.section_id for s in self.chip.sections]
+
+    def set_plan(self, targets: dict[str, tuple[float, int]]) -> None:
+        """Targets ``{section_id: (pr, slope)}`` for every section of the chip."""
+        missing = sorted(set(self.section_ids) - set(targets))
+        if missing:
+            raise ValueError(f'no target for sections {missing}')
+        self.bank.set_targets([targets[s][0] for s in self.section_ids],
+                              [targets[s][1] for s in self.section_ids])
+
+    def set_powers(self, powers_w: ArrayLike) -> None:
+        """Seed every loop's integrator (heater power, W) and the commands."""
+        self.bank.power = np.array(powers_w, dtype=float)
+        self.voltages[self._heater_of_section] = self.chip.heater_voltages_for_powers(
+            self.bank.power)
+
+    def tick(self) -> FloatArray:
+        """One sample: the chip applies the commands, the loops answer. Returns the PRs."""
+        currents = self.chip.step(self.voltages, self.dt)
+        pr, amplitude = self.measurement(currents, self.dark)
+        powers = self.bank.update(pr, amplitude, self.dt)
+        self.voltages[self._heater_of_section] = self.chip.heater_voltages_for_powers(powers)
+        self.ticks += 1
+        self.last_pr = pr
+        return pr
+
+    def run_until_locked(self, max_ticks: int) -> int | None:
+        """Tick until every section is settled; return the tick count, or None.
+
+        Settled means locked, or saturated at the extremum nearest an
+        unreachable target.
+        """
+        for _ in range(max_ticks):
+            self.tick()
+            if np.all(self.bank.settled):
+                return self.ticks
+        return None
+
+
+@dataclass(frozen=True)
+class MeshLockResult:
+    """Outcome of programming one unitary with the closed loop."""
+
+    n_modes: int
+    law: str
+    profile: str
+    ticks_to_lock: int | None
+    ticks_run: int
+    max_pr_error: float
+    fidelity: float
+    fidelity_free_output_phases: float
+    min_observability: float
+    ticks_per_second: float
+
+
+def plan_for_unitary(unitary: ArrayLike, topology: str, rng: np.random.Generator
+                     ) -> tuple[ProgrammingPlan, CalibrationChoice]:
+    """Decompose, choose the calibration vector, and plan every section's target."""
+    phases = decompose(unitary, topology)
+    choice = choose_calibration_vector(phases, rng)
+    return plan_targets(phases, choice.vector), choice
+
+
+def lock_mesh(unitary: ArrayLike, chip: Chip, config: ControllerConfig,
+              rng: np.random.Generator, max_ticks: int = 3000, dt: float = 1e-3,
+              extra_ticks: int = 0) -> MeshLockResult:
+    """Program ``unitary`` on ``chip`` from heater powers drawn uniformly over their range.
+
+    Locked means every section within ``config.tolerance`` for
+    ``config.lock_samples`` consecutive ticks. ``extra_ticks`` keeps the
+    loops running after lock before the ground truth is read.
+    """
+    target = np.asarray(unitary, dtype=complex)
+    plan, choice = plan_for_unitary(target, chip.layout.topology, rng)
+    chip.set_input_vector(plan.calibration_vector)
+    loop = ClosedLoop(chip, config, dt=dt)
+    loop.set_plan({t.section_id: (t.target_pr, t.slope) for t in plan.targets})
+    loop.set_powers(rng.uniform(0.0, config.p_max_w, len(chip.sections)))
+    start = time.perf_counter()
+    ticks = loop.run_until_locked(max_ticks)
+    for _ in range(extra_ticks):
+        loop.tick()
+    elapsed = time.perf_counter() - start
+    truth = chip.truth()
+    return MeshLockResult(
+        n_modes=chip.n_modes, law=config.law, profile=chip.profile.name,
+        ticks_to_lock=ticks, ticks_run=loop.ticks,
+        max_pr_error=float(np.max(np.abs(loop.last_pr - loop.bank.target))),
+        fidelity=fidelity(target, truth.unitary),
+        fidelity_free_output_phases=fidelity_free_output_phases(target, truth.unitary),
+        min_observability=choice.min_observability,
+        ticks_per_second=loop.ticks / elapsed if elapsed > 0 else float('inf'),
+    )

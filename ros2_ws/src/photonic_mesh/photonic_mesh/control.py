@@ -1,0 +1,269 @@
+r"""Local feedback laws for actuator-coupler-sensor sections, vectorised.
+
+Each section sees a power ratio that is a sinusoid of its heater's phase,
+``PR = 1/2 + A sin(psi)`` with ``psi`` linear in heater power (Eq. 3 for
+phi; the same form holds for theta and psi). Two laws:
+
+``integral`` (the paper's, Sec. 3.1 and Fig. 5): ``P += k s (PR* - PR) dt``.
+It converges only where ``s dPR/dP > 0``, which selects the slope.
+
+``sine``: the same error taken on the sinusoid's phase axis,
+``P += g s (asin(u*) - asin(u)) / eta`` with ``u = (PR - 1/2)/A``. The
+amplitude ``A`` is known without calibration: a phi section takes it from
+the upstream detectors that measure its two inputs, a theta section from its
+own B2 and C detectors. On the wanted slope this is a Newton step in phase
+(``g = 1`` is deadbeat); on the other slope the fixed point repels with
+factor ``1 + g``, so slope selection is kept. ``A`` is floored at
+``max(|PR* - 1/2|, |PR - 1/2|) + margin`` so the only fixed point is
+``PR = PR*``. The nominal efficiency ``eta = 2 pi / P_2pi`` only scales the
+gain (a 10 % error in it is a 10 % error in ``g``).
+
+Both integrate heater *power* and the node converts to volts with
+``V = sqrt(P R)``. Heater range: a command leaving ``[0, P_max]`` moves by
+one nominal period to the equivalent working point (the range spans several
+periods), never resting on a rail.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .chip import SectionWiring
+
+FloatArray = NDArray[np.float64]
+LAWS = ('integral', 'sine')
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    """Tuning shared by a bank of sections (SI units)."""
+
+    law: str = 'sine'
+    # integral law: W per second per unit PR error (the paper's k).
+    integral_gain: float = 8.0
+    # sine law: per-sample fraction of the phase error corrected, before and
+    # after lock (lower after lock filters detector noise).
+    sine_gain: float = 0.9
+    locked_sine_gain: float = 0.3
+    tolerance: float = 1e-3
+    lock_samples: int = 10
+    # Lock detection tests the mean error of the last ``lock_average``
+    # samples (1: every raw sample), so detector noise is not taken for error.
+    lock_average: int = 1
+    power_per_2pi_w: float = 50e-3
+    p_max_w: float = 0.2
+    amplitude_margin: float = 1e-3
+    # Unreachable-target handling (see SectionBank).
+    unreachable_sweep_rad: float = 2.5 * np.pi
+    unreachable_min_samples: int = 20
+    unreachable_max_gap: float = 0.05
+    unreachable_amplitude_change: float = 0.02
+    climb_step_rad: float = 0.05
+    min_climb_step_rad: float = 1e-3
+
+    def __post_init__(self) -> None:
+        if self.law not in LAWS:
+            raise ValueError(f'unknown control law {self.law!r}: allowed are {", ".join(LAWS)}')
+        if not 0 < self.sine_gain <= 1.9 or not 0 < self.locked_sine_gain <= 1.9:
+            raise ValueError('sine gains must lie in (0, 1.9]: above 2 the loop is unstable')
+        if self.integral_gain <= 0:
+            raise ValueError('integral_gain must be positive (W/s per unit PR error)')
+        if not 0 < self.tolerance < 0.5 or self.lock_samples < 1 or self.lock_average < 1:
+            raise ValueError('tolerance must lie in (0, 0.5); lock_samples and lock_average '
+                             'must be >= 1')
+        if self.p_max_w < 2 * self.power_per_2pi_w:
+            raise ValueError(f'the heater range {self.p_max_w} W must span at least two '
+                             f'periods of {self.power_per_2pi_w} W to move between '
+                             'equivalent working points')
+
+
+class Measurement:
+    """Turns detector currents into each section's PR (Eq. 2) and sinusoid amplitude."""
+
+    def __init__(self, wiring: tuple[SectionWiring, ...]) -> None:
+        kinds = np.array([w.kind for w in wiring])
+        self._sensor = np.array([w.sensor for w in wiring], dtype=np.int64)
+        self._total = np.array([w.total for w in wiring], dtype=np.int64).reshape(-1, 2)
+        self._phi = kinds == 'phi'
+        self._theta = kinds == 'theta'
+        first = [w.amplitude_detectors[0] if w.amplitude_detectors else 0 for w in wiring]
+        second = [w.amplitude_detectors[1] if w.kind == 'phi' else 0 for w in wiring]
+        self._amp = np.array([first, second], dtype=np.int64).T.reshape(-1, 2)
+
+    def __call__(self, currents: ArrayLike, dark: ArrayLike) -> tuple[FloatArray, FloatArray]:
+        """Compute PRs and amplitudes from raw currents and the measured dark currents."""
+        signal = np.asarray(currents, dtype=float) - np.asarray(dark, dtype=float)
+        total = signal[self._total].sum(axis=1)
+        lit = total > 0
+        safe = np.where(lit, total, 1.0)
+        prs = np.where(lit, signal[self._sensor] / safe, 0.5)
+        p1 = np.clip(signal[self._amp[:, 0]], 0.0, None)
+        p2 = np.clip(signal[self._amp[:, 1]], 0.0, None)
+        inputs = p1 + p2
+        phi_amp = np.sqrt(p1 * p2) / np.where(inputs > 0, inputs, 1.0)
+        b2 = np.minimum(p1, np.clip(total, 0.0, None))
+        theta_amp = np.where(lit, np.sqrt(b2 * np.clip(total - b2, 0.0, None)) / safe, 0.0)
+        amplitudes = np.where(self._phi, phi_amp, np.where(self._theta, theta_amp, 0.5))
+        return prs, amplitudes
+
+
+class SectionBank:
+    """State of many section loops, updated together once per sample.
+
+    Unreachable targets: coupler splitting errors shift a section's PR range,
+    so a target computed for ideal couplers near an extremum may lie outside
+    it. A loop that sweeps ``unreachable_sweep_rad`` of phase without its
+    error changing sign returns to the best power of that sweep and climbs
+    to the extremum (halving steps), the closest it can get; it leaves that
+    *saturated* mode as soon as the error changes sign (upstream moved and
+    the target became reachable) or grows well past its best.
+    """
+
+    def __init__(self, config: ControllerConfig, n_sections: int) -> None:
+        self.config = config
+        self.target = np.full(n_sections, 0.5)
+        self.slope = np.ones(n_sections)
+        self.power = np.zeros(n_sections)
+        self.locked_count = np.zeros(n_sections, dtype=np.int64)
+        self.active = np.ones(n_sections, dtype=bool)
+        self.last_pr = np.full(n_sections, np.nan)
+        self._recent_errors = np.zeros((config.lock_average, n_sections))
+        self._samples = 0
+        self._reset_sweep(np.ones(n_sections, dtype=bool))
+
+    def _reset_sweep(self, where: NDArray[np.bool_]) -> None:
+        n = where.size
+        if not hasattr(self, '_sweep'):
+            self._sweep = np.zeros(n)
+            self._sweep_ticks = np.zeros(n, dtype=np.int64)
+            self._sweep_amp_low = np.full(n, np.inf)
+            self._sweep_amp_high = np.full(n, -np.inf)
+            self._best_error = np.full(n, np.inf)
+            self._best_power = np.zeros(n)
+            self._error_sign = np.zeros(n)
+            self.saturated = np.zeros(n, dtype=bool)
+            self._climb_step = np.zeros(n)
+            self._climb_dir = np.ones(n)
+            self._climb_last = np.zeros(n)
+        self._sweep[where] = 0.0
+        self._sweep_ticks[where] = 0
+        self._sweep_amp_low[where] = np.inf
+        self._sweep_amp_high[where] = -np.inf
+        self._best_error[where] = np.inf
+        self.saturated[where] = False
+
+    @property
+    def locked(self) -> NDArray[np.bool_]:
+        """Sections whose error has stayed within tolerance for ``lock_samples`` samples."""
+        return self.locked_count >= self.config.lock_samples
+
+    @property
+    def settled(self) -> NDArray[np.bool_]:
+        """Locked, or saturated at the extremum nearest an unreachable target."""
+        return self.locked | (self.saturated
+                              & (self._climb_step <= self.config.min_climb_step_rad))
+
+    def set_targets(self, target: ArrayLike, slope: ArrayLike) -> None:
+        """Set new targets and slope signs (+1 or -1); resets lock counting."""
+        target = np.asarray(target, dtype=float)
+        slope = np.asarray(slope, dtype=float)
+        if target.shape != self.target.shape or slope.shape != self.slope.shape:
+            raise ValueError(f'expected {self.target.size} targets and slopes')
+        if np.any(~np.isfinite(target)) or np.any((target < 0) | (target > 1)):
+            raise ValueError('target power ratios must lie in [0, 1]')
+        if np.any(np.abs(slope) != 1):
+            raise ValueError('slope signs must be +1 or -1')
+        self.target, self.slope = target.copy(), slope.copy()
+        self.locked_count[:] = 0
+        self._samples = 0
+        self._reset_sweep(np.ones(target.size, dtype=bool))
+        self._error_sign[:] = 0.0
+
+    def update(self, pr: ArrayLike, amplitude: ArrayLike, dt: float) -> FloatArray:
+        """One sample: new heater powers (W) from measured PRs and amplitudes."""
+        cfg = self.config
+        pr = np.asarray(pr, dtype=float)
+        error = self.target - pr
+        self._count_lock(error)
+        if cfg.law == 'integral':
+            phase_step = (cfg.integral_gain * self.slope * error * dt
+                          * 2 * np.pi / cfg.power_per_2pi_w)
+        else:
+            phase_step = self._sine_step(pr, np.asarray(amplitude, dtype=float))
+        phase_step = self._handle_unreachable(error, phase_step, np.asarray(amplitude, float))
+        step = phase_step * cfg.power_per_2pi_w / (2 * np.pi)
+        self.power = np.where(self.active, self.power + step, self.power)
+        self.power = wrap_power(self.power, cfg.p_max_w, cfg.power_per_2pi_w)
+        self.last_pr = pr
+        return self.power.copy()
+
+    def _count_lock(self, error: FloatArray) -> None:
+        cfg = self.config
+        self._recent_errors[self._samples % cfg.lock_average] = error
+        self._samples += 1
+        if self._samples >= cfg.lock_average:
+            within = np.abs(self._recent_errors.mean(axis=0)) < cfg.tolerance
+        else:
+            within = np.zeros(error.shape, dtype=bool)
+        self.locked_count = np.where(within, self.locked_count + 1, 0)
+
+    def _handle_unreachable(self, error: FloatArray, phase_step: FloatArray,
+                            amplitude: FloatArray) -> FloatArray:
+        cfg = self.config
+        sign = np.sign(error)
+        crossed = (sign != 0) & (self._error_sign != 0) & (sign != self._error_sign)
+        self._error_sign = np.where(sign != 0, sign, self._error_sign)
+        magnitude = np.abs(error)
+        leave = self.saturated & (crossed | (magnitude > 2 * self._best_error + 0.05))
+        reached = magnitude < cfg.tolerance
+        self._reset_sweep(crossed | leave | (reached & ~self.saturated))
+        better = magnitude < self._best_error
+        self._best_error = np.where(better, magnitude, self._best_error)
+        self._best_power = np.where(better, self.power, self._best_power)
+        # Saturated sections climb towards the extremum: keep going while the
+        # error shrinks, turn back with half the step when it grows.
+        worse = magnitude > self._climb_last
+        self._climb_dir = np.where(self.saturated & worse, -self._climb_dir, self._climb_dir)
+        self._climb_step = np.where(self.saturated & worse,
+                                    np.maximum(self._climb_step / 2, cfg.min_climb_step_rad),
+                                    self._climb_step)
+        self._climb_last = magnitude
+        step = np.where(self.saturated, self._climb_dir * self._climb_step, phase_step)
+        self._sweep = np.where(self.saturated, 0.0, self._sweep + phase_step)
+        self._sweep_ticks += 1
+        self._sweep_amp_low = np.minimum(self._sweep_amp_low, amplitude)
+        self._sweep_amp_high = np.maximum(self._sweep_amp_high, amplitude)
+        steady = self._sweep_amp_high - self._sweep_amp_low < cfg.unreachable_amplitude_change
+        enter = (~self.saturated & (np.abs(self._sweep) > cfg.unreachable_sweep_rad)
+                 & (self._sweep_ticks >= cfg.unreachable_min_samples)
+                 & (self._best_error < cfg.unreachable_max_gap) & steady)
+        if np.any(enter):
+            # Jump back to the best point of the sweep and start climbing there.
+            to_phase = 2 * np.pi / cfg.power_per_2pi_w
+            step = np.where(enter, (self._best_power - self.power) * to_phase, step)
+            self.saturated = self.saturated | enter
+            self._climb_step = np.where(enter, cfg.climb_step_rad, self._climb_step)
+            self._climb_dir = np.where(enter, 1.0, self._climb_dir)
+            self._climb_last = np.where(enter, self._best_error, self._climb_last)
+        return step
+
+    def _sine_step(self, pr: FloatArray, amplitude: FloatArray) -> FloatArray:
+        cfg = self.config
+        floor = np.maximum(np.abs(self.target - 0.5), np.abs(pr - 0.5)) + cfg.amplitude_margin
+        a_eff = np.maximum(amplitude, floor)
+        phase_error = self.slope * (np.arcsin((self.target - 0.5) / a_eff)
+                                    - np.arcsin((pr - 0.5) / a_eff))
+        gain = np.where(self.locked, cfg.locked_sine_gain, cfg.sine_gain)
+        return gain * phase_error
+
+
+def wrap_power(power: ArrayLike, p_max_w: float, period_w: float) -> FloatArray:
+    """Move commands outside ``[0, p_max]`` by whole nominal periods back inside."""
+    power = np.asarray(power, dtype=float)
+    below = power < 0
+    above = power > p_max_w
+    power = np.where(below, power + period_w * np.ceil(-power / period_w), power)
+    return np.where(above, power - period_w * np.ceil((power - p_max_w) / period_w), power)

@@ -1,0 +1,306 @@
+"""Smoke tests of the workspace: build products, ament index, layout, isolation."""
+
+import array
+import ast
+import configparser
+import os
+from pathlib import Path
+import signal
+import socket
+import subprocess
+import sys
+import time
+import xml.etree.ElementTree as ElementTree
+
+import pytest
+
+REPO_ROOT = Path(__file__).resolve().parent.parent
+WORKSPACE_SRC = REPO_ROOT / 'ros2_ws' / 'src'
+ALL_PACKAGES = (
+    'photonic_interfaces',
+    'photonic_mesh',
+    'photonic_chip_node',
+    'section_controller_node',
+    'mvm_orchestrator',
+)
+AMENT_PYTHON_PACKAGES = ALL_PACKAGES[1:]
+TOPIC = '/test_workspace/photocurrents'
+
+
+def _package_xml(package: str) -> ElementTree.Element:
+    return ElementTree.parse(WORKSPACE_SRC / package / 'package.xml').getroot()
+
+
+# --- (a) rclpy with the project's messages, in a private context ----------------
+
+@pytest.mark.ros
+def test_photocurrents_round_trip_over_rclpy(ros_context, spin_until):
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.qos import QoSProfile, ReliabilityPolicy, HistoryPolicy
+    from photonic_interfaces.msg import Photocurrents
+
+    qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                     history=HistoryPolicy.KEEP_LAST)
+    node = rclpy.create_node('test_workspace_pubsub', context=ros_context)
+    executor = SingleThreadedExecutor(context=ros_context)
+    received = []
+    try:
+        node.create_subscription(Photocurrents, TOPIC, received.append, qos)
+        publisher = node.create_publisher(Photocurrents, TOPIC, qos)
+        executor.add_node(node)
+
+        sent = Photocurrents()
+        sent.header.stamp.sec = 12
+        sent.header.stamp.nanosec = 345_678_901
+        sent.header.frame_id = 'chip'
+        sent.sample = 2**40 + 7
+        sent.detector_ids = ['mzi_c0_r0_b2', 'mzi_c0_r0_c1', 'mzi_c0_r0_c2']
+        sent.currents_a = [1.8e-5, 3.0e-11, -2.5e-12]
+
+        def arrived() -> bool:
+            if not received:
+                publisher.publish(sent)  # until the subscription has matched
+            return bool(received)
+
+        assert spin_until(executor, arrived, timeout_s=10.0, step_s=0.1), (
+            f'no message on {TOPIC} within 10 s (ROS_DOMAIN_ID={os.environ["ROS_DOMAIN_ID"]})')
+        got = received[0]
+        assert isinstance(got, Photocurrents)
+        assert (got.header.stamp.sec, got.header.stamp.nanosec) == (12, 345_678_901)
+        assert got.header.frame_id == 'chip'
+        assert got.sample == 2**40 + 7
+        assert list(got.detector_ids) == ['mzi_c0_r0_b2', 'mzi_c0_r0_c1', 'mzi_c0_r0_c2']
+        assert isinstance(got.currents_a, array.array)
+        assert list(got.currents_a) == [1.8e-5, 3.0e-11, -2.5e-12]
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+
+
+@pytest.mark.ros
+def test_set_target_service_round_trip(ros_context, spin_until):
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from photonic_interfaces.srv import SetTarget
+
+    def handle(request, response):
+        response.success = 0.0 <= request.target_pr <= 1.0 and request.slope in (-1, 1)
+        response.message = '' if response.success else 'target_pr outside [0, 1]'
+        return response
+
+    node = rclpy.create_node('test_workspace_service', context=ros_context)
+    executor = SingleThreadedExecutor(context=ros_context)
+    try:
+        node.create_service(SetTarget, '/test_workspace/set_target', handle)
+        client = node.create_client(SetTarget, '/test_workspace/set_target')
+        executor.add_node(node)
+        assert spin_until(executor, client.service_is_ready, timeout_s=10.0)
+        for target_pr, slope, success in ((0.2061, 1, True), (1.5, -1, False)):
+            future = client.call_async(SetTarget.Request(target_pr=target_pr, slope=slope))
+            assert spin_until(executor, future.done, timeout_s=10.0), 'no service response'
+            response = future.result()
+            assert response.success is success
+            assert bool(response.message) is not success
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+
+
+@pytest.mark.ros
+def test_interface_fields_and_types():
+    from photonic_interfaces.msg import HeaterCommand, Photocurrents, SectionState
+    from photonic_interfaces.srv import SetTarget
+
+    assert Photocurrents.get_fields_and_field_types() == {
+        'header': 'std_msgs/Header', 'sample': 'uint64',
+        'detector_ids': 'sequence<string>', 'currents_a': 'sequence<double>'}
+    assert HeaterCommand.get_fields_and_field_types() == {
+        'header': 'std_msgs/Header', 'sample': 'uint64', 'section_id': 'string',
+        'heater_id': 'string', 'voltage_v': 'double'}
+    assert SectionState.get_fields_and_field_types() == {
+        'header': 'std_msgs/Header', 'section_id': 'string', 'target_pr': 'double',
+        'slope': 'int8', 'measured_pr': 'double', 'error': 'double', 'locked': 'boolean',
+        'active': 'boolean', 'heater_power_w': 'double', 'heater_voltage_v': 'double'}
+    assert SetTarget.Request.get_fields_and_field_types() == {
+        'target_pr': 'double', 'slope': 'int8'}
+    assert SetTarget.Response.get_fields_and_field_types() == {
+        'success': 'boolean', 'message': 'string'}
+    with pytest.raises(AssertionError):
+        SectionState(slope=200, check_fields=True)  # the int8 range is enforced
+
+
+# --- (b) the ament index ---------------------------------------------------------
+
+@pytest.mark.ros
+@pytest.mark.parametrize('package', ALL_PACKAGES)
+def test_ament_index_finds_package(package):
+    from ament_index_python.packages import get_package_prefix, get_package_share_directory
+
+    prefix = Path(get_package_prefix(package))
+    assert prefix == REPO_ROOT / 'ros2_ws' / 'install' / package
+    share = Path(get_package_share_directory(package))
+    assert (share / 'package.xml').is_file()
+
+
+@pytest.mark.ros
+def test_ament_index_finds_the_wheels():
+    """The venv prefix must be on AMENT_PREFIX_PATH after install/setup.bash."""
+    from ament_index_python.packages import get_package_prefix
+    import rclpy
+
+    if not Path(rclpy.__file__).resolve().is_relative_to(Path(sys.prefix).resolve()):
+        pytest.skip('rclpy does not come from the wheels in this venv (full ROS install)')
+    assert Path(get_package_prefix('rclpy')) == Path(sys.prefix)
+    assert Path(get_package_prefix('std_msgs')) == Path(sys.prefix)
+
+
+# --- (c) layout of the ament_python packages -------------------------------------
+
+@pytest.mark.parametrize('package', AMENT_PYTHON_PACKAGES)
+def test_ament_python_package_layout(package):
+    root = WORKSPACE_SRC / package
+    setup_cfg = configparser.ConfigParser(interpolation=None)
+    assert setup_cfg.read(root / 'setup.cfg'), 'setup.cfg missing'
+    assert setup_cfg.get('develop', 'script_dir') == f'$base/lib/{package}'
+    assert setup_cfg.get('install', 'install_scripts') == f'$base/lib/{package}'
+    marker = root / 'resource' / package
+    assert marker.is_file() and marker.stat().st_size == 0, 'resource marker missing'
+    assert (root / package / '__init__.py').is_file()
+    assert "'resource/' + package_name" in (root / 'setup.py').read_text()
+
+    xml = _package_xml(package)
+    assert xml.get('format') == '3'
+    assert xml.findtext('name') == package
+    assert xml.findtext('export/build_type') == 'ament_python'
+
+
+@pytest.mark.parametrize('package', AMENT_PYTHON_PACKAGES[1:])
+def test_node_packages_depend_on_the_core(package):
+    exec_depends = {e.text for e in _package_xml(package).iter('exec_depend')}
+    assert {'rclpy', 'photonic_interfaces', 'photonic_mesh'} <= exec_depends
+
+
+def test_interface_package_is_rosidl():
+    xml = _package_xml('photonic_interfaces')
+    assert xml.get('format') == '3'
+    assert xml.findtext('export/build_type') == 'ament_cmake'
+    assert xml.findtext('member_of_group') == 'rosidl_interface_packages'
+    cmake = (WORKSPACE_SRC / 'photonic_interfaces' / 'CMakeLists.txt').read_text()
+    for interface in sorted((WORKSPACE_SRC / 'photonic_interfaces').glob('*/*.*')):
+        if interface.suffix in ('.msg', '.srv', '.action'):
+            rel = interface.relative_to(WORKSPACE_SRC / 'photonic_interfaces')
+            assert f'"{rel.as_posix()}"' in cmake, f'{rel} not in rosidl_generate_interfaces'
+
+
+# --- (d) the core library stays pure ---------------------------------------------
+
+def _imported_modules(path: Path) -> set[str]:
+    tree = ast.parse(path.read_text(), filename=str(path))
+    names = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            names.update(alias.name for alias in node.names)
+        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            names.add(node.module)
+    return names
+
+
+def test_core_library_never_imports_rclpy():
+    core = WORKSPACE_SRC / 'photonic_mesh'
+    sources = sorted(core.rglob('*.py'))
+    assert core / 'photonic_mesh' / '__init__.py' in sources
+    offenders = {}
+    for path in sources:
+        ros = {name for name in _imported_modules(path)
+               if name.split('.')[0] in ('rclpy', 'rosidl_runtime_py', 'photonic_interfaces')}
+        if ros:
+            offenders[str(path.relative_to(REPO_ROOT))] = sorted(ros)
+    assert not offenders, f'the pure core imports ROS: {offenders}'
+    depends = {e.text for e in _package_xml('photonic_mesh') if e.tag.endswith('depend')}
+    assert depends <= {'python3-numpy', 'python3-scipy', 'python3-pytest'}, depends
+
+
+def test_importing_the_core_loads_no_ros():
+    code = 'import sys, photonic_mesh; sys.exit("rclpy" in sys.modules)'
+    env = dict(os.environ, PYTHONPATH=str(WORKSPACE_SRC / 'photonic_mesh'))
+    result = subprocess.run([sys.executable, '-c', code], env=env, capture_output=True,
+                            text=True, timeout=60)
+    assert result.returncode == 0, result.stdout + result.stderr
+
+
+def test_core_tests_import_the_source_tree():
+    import photonic_mesh
+
+    assert Path(photonic_mesh.__file__).resolve() == (
+        WORKSPACE_SRC / 'photonic_mesh' / 'photonic_mesh' / '__init__.py')
+
+
+# --- test-run isolation (root conftest.py) ---------------------------------------
+
+def test_run_has_its_own_domain():
+    domain_id = int(os.environ['ROS_DOMAIN_ID'])
+    assert 1 <= domain_id <= 101
+    assert os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'LOCALHOST'
+    if os.environ.get('PHOTONIC_TEST_ROS_DOMAIN_ID'):
+        pytest.skip('domain forced by PHOTONIC_TEST_ROS_DOMAIN_ID')
+    probe = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+    try:
+        with pytest.raises(OSError):  # reserved by this run for as long as it lives
+            probe.bind(f'\0photonic_mesh.test.ros_domain.{domain_id}')
+    finally:
+        probe.close()
+
+
+_KILLED_NODE = """
+import rclpy
+from photonic_interfaces.msg import Photocurrents
+rclpy.init()
+node = rclpy.create_node('to_be_killed')
+node.create_publisher(Photocurrents, '/test_workspace/killed', 10)
+node.create_subscription(Photocurrents, '/test_workspace/killed', lambda m: None, 10)
+print('ready', flush=True)
+while True:
+    rclpy.spin_once(node, timeout_sec=1.0)
+"""
+
+
+@pytest.mark.ros
+def test_shm_files_of_killed_process_are_removed(fastdds_shm_tools):
+    before = fastdds_shm_tools.snapshot()
+    process = subprocess.Popen([sys.executable, '-c', _KILLED_NODE], stdout=subprocess.PIPE,
+                               text=True)
+    try:
+        assert process.stdout is not None
+        assert process.stdout.readline().strip() == 'ready'
+        live = fastdds_shm_tools.snapshot() - before
+        assert live, 'the node created no Fast DDS shm files'
+        assert not fastdds_shm_tools.remove_orphans(before), 'removed files of a live process'
+    finally:
+        process.send_signal(signal.SIGKILL)
+        process.wait(timeout=10)
+        process.stdout.close()
+    leftover = fastdds_shm_tools.snapshot() - before
+    assert leftover, 'expected SIGKILL to leave shm files behind'
+    time.sleep(1.1)  # the cleanup leaves files younger than a second alone
+    removed = set(fastdds_shm_tools.remove_orphans(before))
+    assert leftover <= removed
+    assert not (fastdds_shm_tools.snapshot() - before)
+    assert not (removed & before), 'removed files that existed before the test'
+
+
+# --- entry points ----------------------------------------------------------------
+
+def test_ci_runs_make_test():
+    ci = REPO_ROOT / '.ci' / 'run'
+    assert os.access(ci, os.X_OK)
+    lines = [line.strip() for line in ci.read_text().splitlines()]
+    assert lines[0] == '#!/usr/bin/env bash'
+    assert 'set -euo pipefail' in lines
+    assert 'make test' in lines
+
+
+def test_makefile_targets():
+    makefile = (REPO_ROOT / 'Makefile').read_text()
+    for target in ('setup', 'test', 'demo', 'lint', 'bench'):
+        assert f'\n{target}:' in makefile, target
