@@ -17,7 +17,7 @@ factors as ``diag(phases) T(theta, phi)`` (see ``_factor_output_phases``).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import lru_cache
+from functools import cached_property, lru_cache
 from typing import Literal
 
 import numpy as np
@@ -57,9 +57,18 @@ class MeshLayout:
         """Number of MZI columns."""
         return 1 + max(site.column for site in self.sites)
 
-    def columns(self) -> tuple[NDArray[np.int64], ...]:
+    @cached_property
+    def column_groups(self) -> tuple[NDArray[np.int64], ...]:
         """Site indices of each column, in column order."""
-        return _column_groups(self)
+        groups: dict[int, list[int]] = {}
+        for index, site in enumerate(self.sites):
+            groups.setdefault(site.column, []).append(index)
+        return tuple(np.array(groups[c], dtype=np.int64) for c in sorted(groups))
+
+    @cached_property
+    def rows(self) -> NDArray[np.int64]:
+        """Top mode of every site."""
+        return np.array([site.row for site in self.sites], dtype=np.int64)
 
     def site_index(self, column: int, row: int) -> int:
         """Index of the site at ``(column, row)``; ``KeyError`` if none."""
@@ -77,14 +86,6 @@ class MeshPhases:
     theta: NDArray[np.float64]
     phi: NDArray[np.float64]
     output_phases: NDArray[np.float64]
-
-
-@lru_cache(maxsize=64)
-def _column_groups(layout: MeshLayout) -> tuple[NDArray[np.int64], ...]:
-    groups: dict[int, list[int]] = {}
-    for index, site in enumerate(layout.sites):
-        groups.setdefault(site.column, []).append(index)
-    return tuple(np.array(groups[c], dtype=np.int64) for c in sorted(groups))
 
 
 def _schedule(pairs: list[int]) -> list[MziSite]:
@@ -275,27 +276,27 @@ def propagate(phases: MeshPhases, inputs: ArrayLike,
     n_sites = len(layout.sites)
     errors = np.zeros((n_sites, 2)) if splitting_errors is None else splitting_errors
     extra = fields.shape[1:]
-    store = {k: np.empty((n_sites,) + extra, dtype=complex) for k in
-             ('a1', 'a2', 'b1', 'b2', 'c1', 'c2')}
-    rows = np.array([site.row for site in layout.sites])
     bshape = (-1,) + (1,) * len(extra)
-    for group in layout.columns():
-        r = rows[group]
-        a1, a2 = fields[r], fields[r + 1]
-        e1 = errors[group, 0].reshape(bshape)
-        e2 = errors[group, 1].reshape(bshape)
-        c1_, s1 = np.cos(np.pi / 4 + e1), np.sin(np.pi / 4 + e1)
-        c2_, s2 = np.cos(np.pi / 4 + e2), np.sin(np.pi / 4 + e2)
-        a2_phased = a2 * np.exp(-1j * phases.phi[group]).reshape(bshape)
-        b1 = c1_ * a1 - 1j * s1 * a2_phased
-        b2 = -1j * s1 * a1 + c1_ * a2_phased
-        b1_phased = b1 * np.exp(-1j * phases.theta[group]).reshape(bshape)
-        c1 = c2_ * b1_phased - 1j * s2 * b2
-        c2 = -1j * s2 * b1_phased + c2_ * b2
-        for key, value in (('a1', a1), ('a2', a2), ('b1', b1), ('b2', b2),
-                           ('c1', c1), ('c2', c2)):
-            store[key][group] = value
-        fields[r], fields[r + 1] = c1, c2
+    angle = np.pi / 4 + errors
+    cos_1, sin_1 = np.cos(angle[:, 0]).reshape(bshape), np.sin(angle[:, 0]).reshape(bshape)
+    cos_2, sin_2 = np.cos(angle[:, 1]).reshape(bshape), np.sin(angle[:, 1]).reshape(bshape)
+    phi_factor = np.exp(-1j * phases.phi).reshape(bshape)
+    theta_factor = np.exp(-1j * phases.theta).reshape(bshape)
+    a1 = np.empty((n_sites,) + extra, dtype=complex)
+    a2, b1, b2, c1, c2 = (np.empty_like(a1) for _ in range(5))
+    rows = layout.rows
+    for group in layout.column_groups:
+        top = rows[group]
+        x1, x2 = fields[top], fields[top + 1]
+        k1, s1, k2, s2 = cos_1[group], sin_1[group], cos_2[group], sin_2[group]
+        x2_phased = x2 * phi_factor[group]
+        y1 = k1 * x1 - 1j * s1 * x2_phased
+        y2 = -1j * s1 * x1 + k1 * x2_phased
+        y1_phased = y1 * theta_factor[group]
+        z1 = k2 * y1_phased - 1j * s2 * y2
+        z2 = -1j * s2 * y1_phased + k2 * y2
+        a1[group], a2[group], b1[group], b2[group], c1[group], c2[group] = x1, x2, y1, y2, z1, z2
+        fields[top], fields[top + 1] = z1, z2
     before = fields.copy()
     screen = np.exp(-1j * phases.output_phases).reshape((-1,) + (1,) * len(extra))
-    return MeshFields(before_screen=before, outputs=before * screen, **store)
+    return MeshFields(a1, a2, b1, b2, c1, c2, before_screen=before, outputs=before * screen)

@@ -1,0 +1,180 @@
+"""Tests of the section control laws on sinusoidal plants, and of their measurements."""
+
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+
+from photonic_mesh.chip import SectionWiring
+from photonic_mesh.control import ControllerConfig, Measurement, SectionBank, wrap_power
+
+PERIOD = 50e-3
+DT = 1e-3
+
+
+def run_plant(config, target, slope, offset, amplitude=0.5, center=0.5, start_power=0.05,
+              efficiency_error=0.0, samples=400, drift_per_sample=0.0):
+    """Close one loop around ``PR = center + A sin(offset + eta P)``; return history."""
+    bank = SectionBank(config, 1)
+    bank.set_targets([target], [slope])
+    bank.power[:] = start_power
+    eta = 2 * np.pi / PERIOD * (1 + efficiency_error)
+    prs, powers = [], []
+    for k in range(samples):
+        phase = offset + drift_per_sample * k + eta * bank.power[0]
+        pr = center + amplitude * np.sin(phase)
+        prs.append(pr)
+        powers.append(bank.update([pr], [amplitude], DT)[0])
+    return np.array(prs), np.array(powers), bank, eta
+
+
+def final_phase_slope(offset, eta, power, amplitude=0.5):
+    return amplitude * np.cos(offset + eta * power)
+
+
+@pytest.mark.parametrize('law', ['integral', 'sine'])
+@settings(max_examples=40, deadline=None)
+@given(target=st.floats(0.1, 0.9), slope=st.sampled_from([1, -1]),
+       offset=st.floats(0, 2 * np.pi), start=st.floats(0.0, 0.2))
+def test_loop_locks_on_the_wanted_slope_from_anywhere(law, target, slope, offset, start):
+    config = ControllerConfig(law=law)
+    prs, powers, bank, eta = run_plant(config, target, slope, offset, start_power=start,
+                                       samples=600 if law == 'integral' else 100)
+    assert abs(prs[-1] - target) < 1e-3
+    assert bank.locked[0]
+    assert np.sign(final_phase_slope(offset, eta, powers[-1])) == slope
+    assert 0 <= powers[-1] <= config.p_max_w
+
+
+def test_sine_law_is_deadbeat_on_the_right_branch_and_robust_to_efficiency_error():
+    config = ControllerConfig(law='sine', sine_gain=1.0, locked_sine_gain=1.0)
+    # Start on the right branch close to the target: one step lands on it.
+    offset = np.arcsin(0.2 / 0.5) - 2 * np.pi / PERIOD * 0.05 - 0.3
+    prs, _, _, _ = run_plant(config, 0.7, 1, offset, samples=3)
+    assert abs(prs[1] - 0.7) < 1e-9
+    # 30 % efficiency error still converges (it scales the loop gain).
+    prs, _, _, _ = run_plant(ControllerConfig(law='sine'), 0.7, 1, offset, samples=60,
+                             efficiency_error=0.3)
+    assert abs(prs[-1] - 0.7) < 1e-6
+
+
+def test_wrong_branch_point_repels():
+    """Starting exactly on the wrong-slope solution, the loop leaves it for the right one."""
+    for law in ('integral', 'sine'):
+        config = ControllerConfig(law=law)
+        eta = 2 * np.pi / PERIOD
+        start = 0.05
+        # Place the start 1e-6 rad beside the slope -1 solution of PR = 0.7.
+        wrong_phase = np.pi - np.arcsin(0.4) + 1e-6
+        offset = wrong_phase - eta * start
+        prs, powers, _, _ = run_plant(config, 0.7, 1, offset, start_power=start, samples=800)
+        assert abs(prs[-1] - 0.7) < 1e-3
+        assert final_phase_slope(offset, eta, powers[-1]) > 0
+
+
+def test_range_handling_moves_by_a_period_instead_of_sitting_on_a_rail():
+    config = ControllerConfig(law='sine')
+    # A steady drift pushes the solution through the top of the heater range.
+    prs, powers, _, _ = run_plant(config, 0.5, 1, 0.0, start_power=0.19, samples=3000,
+                                  drift_per_sample=-2e-3)
+    assert np.all((powers >= 0) & (powers <= config.p_max_w))
+    jumps = np.flatnonzero(np.diff(powers) < -0.5 * PERIOD)
+    assert jumps.size >= 1
+    settled = np.abs(prs[-500:] - 0.5)
+    assert settled.max() < 2e-3
+
+
+@settings(max_examples=200, deadline=None)
+@given(power=st.floats(-1.0, 1.0))
+def test_wrap_power_stays_in_range_and_moves_by_whole_periods(power):
+    wrapped = float(wrap_power(power, 0.2, PERIOD))
+    assert 0 <= wrapped <= 0.2
+    assert abs((wrapped - power) / PERIOD - round((wrapped - power) / PERIOD)) < 1e-9
+
+
+def test_unreachable_target_saturates_at_the_extremum_instead_of_spinning():
+    config = ControllerConfig(law='sine')
+    # The sinusoid tops out at 0.5 + 0.45 (a coupler error shrank it), target 0.96.
+    prs, powers, bank, _ = run_plant(config, 0.96, 1, 0.3, amplitude=0.45, samples=600)
+    assert bank.saturated[0]
+    assert bank.settled[0] and not bank.locked[0]
+    assert prs[-100:].min() > 0.95 - 2e-4
+    assert np.ptp(powers[-100:]) < 0.01 * PERIOD
+
+
+def test_saturated_loop_resumes_when_the_target_becomes_reachable():
+    config = ControllerConfig(law='sine')
+    bank = SectionBank(config, 1)
+    bank.set_targets([0.96], [1])
+    bank.power[:] = 0.05
+    eta = 2 * np.pi / PERIOD
+    amplitude = 0.45
+    for k in range(800):
+        if k == 400:
+            amplitude = 0.5  # upstream settled: the full range is back
+        pr = 0.5 + amplitude * np.sin(0.3 + eta * bank.power[0])
+        bank.update([pr], [amplitude], DT)
+    assert not bank.saturated[0]
+    assert bank.locked[0]
+
+
+def test_inactive_sections_hold_their_command():
+    config = ControllerConfig()
+    bank = SectionBank(config, 2)
+    bank.set_targets([0.3, 0.3], [1, 1])
+    bank.power[:] = 0.05
+    bank.active[:] = [True, False]
+    powers = bank.update([0.6, 0.6], [0.5, 0.5], DT)
+    assert powers[1] == 0.05 and powers[0] != 0.05
+
+
+def test_lock_averaging_ignores_zero_mean_noise():
+    rng = np.random.default_rng(0)
+    raw = SectionBank(ControllerConfig(law='integral', lock_average=1), 1)
+    averaged = SectionBank(ControllerConfig(law='integral', lock_average=16), 1)
+    for bank in (raw, averaged):
+        bank.set_targets([0.5], [1])
+        bank.active[:] = False
+    for _ in range(200):
+        noisy = 0.5 + 1.5e-3 * rng.standard_normal()
+        raw.update([noisy], [0.5], DT)
+        averaged.update([noisy], [0.5], DT)
+    assert averaged.locked[0] and not raw.locked[0]
+
+
+@pytest.mark.parametrize('kwargs, message', [
+    ({'law': 'pid'}, 'unknown control law'),
+    ({'sine_gain': 2.5}, 'unstable'),
+    ({'integral_gain': 0.0}, 'positive'),
+    ({'tolerance': 0.0}, 'tolerance'),
+    ({'p_max_w': 0.06}, 'two periods'),
+])
+def test_config_rejects_bad_values(kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        ControllerConfig(**kwargs)
+
+
+@pytest.mark.parametrize('target, slope, message', [
+    ([1.2], [1], 'lie in'), ([np.nan], [1], 'lie in'), ([0.5], [0], 'slope'),
+    ([0.5, 0.5], [1, 1], 'expected 1'),
+])
+def test_set_targets_rejects_bad_values(target, slope, message):
+    with pytest.raises(ValueError, match=message):
+        SectionBank(ControllerConfig(), 1).set_targets(target, slope)
+
+
+def test_measurement_computes_ratios_and_amplitudes_from_own_and_upstream_detectors():
+    wiring = (
+        SectionWiring('gen_r0_psi', 'psi', 0, 0, (0, 1), ()),
+        SectionWiring('mzi_c0_r0_phi', 'phi', 1, 2, (3, 4), (0, 1)),
+        SectionWiring('mzi_c0_r0_theta', 'theta', 2, 3, (3, 4), (2, 3, 4)),
+    )
+    dark = np.full(5, 1e-12)
+    powers = np.array([0.2, 0.8, 0.3, 0.6, 0.4])
+    currents = 1e-9 * powers + dark
+    pr, amplitude = Measurement(wiring)(currents, dark)
+    np.testing.assert_allclose(pr, [0.2, 0.3, 0.6], rtol=1e-9)
+    np.testing.assert_allclose(amplitude, [0.5, np.sqrt(0.2 * 0.8), np.sqrt(0.3 * 0.7)],
+                               rtol=1e-9)
+    dark_pr, dark_amplitude = Measurement(wiring)(dark, dark)
+    np.testing.assert_array_equal(dark_pr, [0.5, 0.5, 0.5])
+    np.testing.assert_array_equal(dark_amplitude[1:], [0.0, 0.0])
