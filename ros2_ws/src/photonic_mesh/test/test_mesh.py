@@ -161,8 +161,8 @@ def test_reck_rows_form_a_triangle(n_modes):
 def test_site_names_and_lookup():
     assert MziSite(column=2, row=1).name == 'mzi_c2_r1'
     layout = mesh_layout(4, 'clements')
-    assert [s.name for s in layout.sites] == ['mzi_c0_r0', 'mzi_c0_r2', 'mzi_c1_r1',
-                                             'mzi_c2_r0', 'mzi_c2_r2', 'mzi_c3_r1']
+    names = [s.name for s in layout.sites]
+    assert names == ['mzi_c0_r0', 'mzi_c0_r2', 'mzi_c1_r1', 'mzi_c2_r0', 'mzi_c2_r2', 'mzi_c3_r1']
     assert layout.site_index(2, 2) == 4
     with pytest.raises(KeyError):
         layout.site_index(1, 0)
@@ -299,8 +299,8 @@ def _scheduled_sites(rows):
 
 
 @pytest.mark.parametrize('topology', TOPOLOGIES)
-@pytest.mark.parametrize('n_modes', [2, 3, 4, 5, 8, 12], ids=['N2', 'N3', 'N4', 'N5', 'N8',
-                                                             'N12'])
+@pytest.mark.parametrize('n_modes', [2, 3, 4, 5, 8, 12],
+                         ids=['N2', 'N3', 'N4', 'N5', 'N8', 'N12'])
 def test_agrees_with_interferometer_package(n_modes, topology, rng):
     """Both rebuild the same U with the same number of MZIs on each pair of modes.
 

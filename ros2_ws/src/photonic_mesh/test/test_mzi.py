@@ -256,7 +256,7 @@ def test_receiver_reads_paper_output_phase():
 @pytest.mark.parametrize('theta', [0.1 * PI, 0.5 * PI, 0.9 * PI, 1.1 * PI, 1.5 * PI, 1.9 * PI],
                          ids=['0.1pi', '0.5pi', '0.9pi', '1.1pi', '1.5pi', '1.9pi'])
 def test_receiver_calibration_input_gives_only_zero_or_pi(theta):
-    """Supplement 1: input ``[1, 0]`` gives ``[sin(theta/2), cos(theta/2)]``, so chi_C is 0 or pi."""
+    """Supplement 1: input ``[1, 0]`` gives ``[sin(theta/2), cos(theta/2)]``: chi_C is 0 or pi."""
     output = mzi_transfer(theta, phi=0.77) @ np.array([1.0, 0.0])
     chi = receiver_chi(*_receiver_intensities(output[0], output[1]))
     expected = 0.0 if theta < PI else PI
