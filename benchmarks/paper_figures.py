@@ -2,9 +2,10 @@
 
 Single loop (Fig. 6a/6c): the psi loop of the paper chip sweeps PR(A) over
 0.005..0.995; accuracy is the mean |measured - target| (20-sample means
-after lock), precision the standard deviation of 10 s of readings at 0.5 (single 1 ms
-samples, and 10 ms means), both in bits by Eq. 5; "measured" uses the chip's detectors as the paper did,
-"true" the simulator's optical powers. Then seeded 8x8 Haar unitaries lock
+after lock), precision the standard deviation of 10 s of readings at 0.5
+(single 1 ms samples, and 10 ms means), both in bits by Eq. 5; "measured"
+uses the chip's detectors as the paper did, "true" the simulator's optical
+powers. Then seeded 8x8 Haar unitaries lock
 with the full profile and with one error term removed at a time, naming what
 limits the ground-truth fidelity (output phases free: the core does not
 program the output screen).

@@ -28,8 +28,9 @@ def write_report(name: str, title: str, columns: Sequence[str], rows: Sequence[S
         console.print(note)
     REPORTS.mkdir(exist_ok=True)
     stamp = time.strftime('%Y-%m-%d %H:%M:%S')
-    lines = [f'# {title}', '', f'{stamp}, {platform.machine()}, Python {platform.python_version()}',
-             '', '| ' + ' | '.join(columns) + ' |', '|' + '---|' * len(columns)]
+    machine = f'{platform.machine()}, Python {platform.python_version()}'
+    lines = [f'# {title}', '', f'{stamp}, {machine}', '',
+             '| ' + ' | '.join(columns) + ' |', '|' + '---|' * len(columns)]
     lines += ['| ' + ' | '.join(str(cell) for cell in row) + ' |' for row in rows]
     lines += [''] + [f'- {note}' for note in notes]
     path = REPORTS / f'{name}.md'

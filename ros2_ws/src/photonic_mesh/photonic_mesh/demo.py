@@ -71,7 +71,7 @@ def mesh(console: Console, n: int, profile_name: str, seed: int) -> None:
     table.add_row('closed-loop ticks/s', f'{result.ticks_per_second:.0f}')
     console.print(table)
     if profile_name == 'paper':
-        console.print('With the paper profile the fidelity is limited by the couplers\' '
+        console.print('With the paper profile the fidelity is limited by coupler '
                       'splitting errors (benchmarks/paper_figures.py names each term).')
 
 
