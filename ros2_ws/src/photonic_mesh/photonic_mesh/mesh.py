@@ -89,18 +89,17 @@ class MeshPhases:
 
 
 def _schedule(pairs: list[int]) -> list[MziSite]:
-    """Place MZIs given in light order at the earliest column of the right parity.
+    """Place MZIs given in light order at the earliest free column.
 
-    In both meshes the MZI at row ``r`` sits in a column of parity ``r % 2``;
-    an MZI goes after every earlier MZI that shares a mode with it.
+    An MZI goes after every earlier MZI that shares a mode with it. For the
+    Clements and Reck nulling orders this puts the MZI at row ``r`` in a
+    column of parity ``r % 2`` (the tests check it).
     """
     n_modes = max(pairs) + 2
     next_free = [0] * n_modes
     sites = []
     for row in pairs:
         column = max(next_free[row], next_free[row + 1])
-        if column % 2 != row % 2:
-            column += 1
         next_free[row] = next_free[row + 1] = column + 1
         sites.append(MziSite(column, row))
     return sites

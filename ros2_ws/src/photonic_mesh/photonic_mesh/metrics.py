@@ -14,6 +14,8 @@ def resolution_bits(sigma: float, span: float = 1.0) -> float:
     r"""Paper Eq. 5: ``log2((PR_max - PR_min) / sigma)``; ``inf`` for ``sigma = 0``."""
     if sigma < 0 or not np.isfinite(sigma):
         raise ValueError(f'sigma must be a finite non-negative number, got {sigma!r}')
+    if not span > 0 or not np.isfinite(span):
+        raise ValueError(f'span must be a finite positive number, got {span!r}')
     return float('inf') if sigma == 0 else float(np.log2(span / sigma))
 
 
@@ -56,7 +58,7 @@ def fidelity_free_output_phases(target: ArrayLike, actual: ArrayLike) -> float:
 
 def wrap_phase(phase: ArrayLike) -> NDArray[np.float64]:
     """Wrap phases to ``(-pi, pi]``."""
-    return np.angle(np.exp(1j * np.asarray(phase, dtype=float)))
+    return np.pi - np.mod(np.pi - np.asarray(phase, dtype=float), 2 * np.pi)
 
 
 @dataclass(frozen=True)

@@ -54,9 +54,6 @@ def test_resolution_rejects_invalid_sigma(sigma):
         resolution_bits(sigma)
 
 
-@pytest.mark.xfail(strict=True, reason='resolution_bits does not check span: a span <= 0 '
-                   'returns -inf or NaN (with a RuntimeWarning) instead of raising ValueError')
-@pytest.mark.filterwarnings('ignore:.*encountered in log2:RuntimeWarning')
 @pytest.mark.parametrize('span', [0.0, -1.0], ids=['zero-span', 'negative-span'])
 def test_resolution_rejects_a_non_positive_span(span):
     with pytest.raises(ValueError):
@@ -202,8 +199,6 @@ def test_wrap_phase(phase, wrapped):
     assert wrap_phase(phase) == pytest.approx(wrapped, abs=1e-12)
 
 
-@pytest.mark.xfail(strict=True, reason='wrap_phase documents (-pi, pi] but returns -pi for '
-                   '-pi (np.angle of exp(-j pi) = -1 - 1.2e-16j is -pi)')
 def test_wrap_phase_maps_minus_pi_into_the_documented_half_open_interval():
     assert wrap_phase(-np.pi) == pytest.approx(np.pi, abs=1e-12)
 
