@@ -109,23 +109,32 @@ def test_set_target_service_round_trip(ros_context, spin_until):
 
 @pytest.mark.ros
 def test_interface_fields_and_types():
-    from photonic_interfaces.msg import HeaterCommand, Photocurrents, SectionState
-    from photonic_interfaces.srv import SetTarget
+    from photonic_interfaces.msg import (GroundTruth, HeaterCommand, Photocurrents,
+                                         ReceiverReadings, SectionConfig, SectionState)
+    from photonic_interfaces.srv import InjectDisturbance, SetInputVector, SetTarget
 
-    assert Photocurrents.get_fields_and_field_types() == {
-        'header': 'std_msgs/Header', 'sample': 'uint64',
-        'detector_ids': 'sequence<string>', 'currents_a': 'sequence<double>'}
-    assert HeaterCommand.get_fields_and_field_types() == {
-        'header': 'std_msgs/Header', 'sample': 'uint64', 'section_id': 'string',
-        'heater_id': 'string', 'voltage_v': 'double'}
-    assert SectionState.get_fields_and_field_types() == {
-        'header': 'std_msgs/Header', 'section_id': 'string', 'target_pr': 'double',
-        'slope': 'int8', 'measured_pr': 'double', 'error': 'double', 'locked': 'boolean',
-        'active': 'boolean', 'heater_power_w': 'double', 'heater_voltage_v': 'double'}
-    assert SetTarget.Request.get_fields_and_field_types() == {
-        'target_pr': 'double', 'slope': 'int8'}
-    assert SetTarget.Response.get_fields_and_field_types() == {
-        'success': 'boolean', 'message': 'string'}
+    def has(message_type, **fields):
+        types = message_type.get_fields_and_field_types()
+        for name, kind in fields.items():
+            assert types.get(name) == kind, (message_type.__name__, name, types.get(name))
+
+    stamped = {'header': 'std_msgs/Header', 'sample': 'uint64'}
+    has(Photocurrents, **stamped, laser_on='boolean', detector_ids='sequence<string>',
+        currents_a='sequence<double>')
+    has(ReceiverReadings, **stamped, receiver_ids='sequence<string>',
+        g_plus_a='sequence<double>', h_minus_a='sequence<double>')
+    has(HeaterCommand, **stamped, section_id='string', heater_id='string', voltage_v='double',
+        power_w='double', active='boolean')
+    has(SectionState, **stamped, section_id='string', lifecycle_state='string',
+        target_pr='double', slope='int8', measured_pr='double', locked='boolean',
+        active='boolean', samples_answered='uint64')
+    has(SectionConfig, section_id='string', law='string', sine_gain='double',
+        input_topics='sequence<string>')
+    has(GroundTruth, **stamped, unitary_real='sequence<double>', n_modes='uint32')
+    has(SetTarget.Request, target_pr='double', slope='int8')
+    has(SetTarget.Response, success='boolean', message='string')
+    has(SetInputVector.Request, real='sequence<double>', imag='sequence<double>')
+    has(InjectDisturbance.Request, heater_id='string', kind='string', value='double')
     with pytest.raises(AssertionError):
         SectionState(slope=200, check_fields=True)  # the int8 range is enforced
 

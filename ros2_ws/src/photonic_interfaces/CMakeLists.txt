@@ -7,9 +7,14 @@ find_package(std_msgs REQUIRED)
 
 rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/Photocurrents.msg"
+  "msg/ReceiverReadings.msg"
   "msg/HeaterCommand.msg"
   "msg/SectionState.msg"
+  "msg/SectionConfig.msg"
+  "msg/GroundTruth.msg"
   "srv/SetTarget.srv"
+  "srv/SetInputVector.srv"
+  "srv/InjectDisturbance.srv"
   DEPENDENCIES std_msgs
 )
 

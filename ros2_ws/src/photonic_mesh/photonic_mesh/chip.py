@@ -72,25 +72,135 @@ class GroundTruth:
     output_fields: NDArray[np.complex128]
 
 
+@dataclass(frozen=True)
+class ChipStructure:
+    """What a chip has and where, with no device parameters: heaters, detectors, sections.
+
+    Controllers use it to find the detectors their section reads; the
+    simulator uses it to lay out its arrays. Detectors are grouped by the
+    topic that carries them (``detector_group``).
+    """
+
+    layout: MeshLayout
+    input_stage: str
+    heaters: tuple[Heater, ...]
+    detector_ids: tuple[str, ...]
+    n_transparent: int
+    sections: tuple[SectionWiring, ...]
+
+    @property
+    def heater_ids(self) -> tuple[str, ...]:
+        """Ids of all heaters, in array order."""
+        return tuple(h.heater_id for h in self.heaters)
+
+    @property
+    def section_ids(self) -> tuple[str, ...]:
+        """Ids of all sections (every heater with a local loop)."""
+        return tuple(s.section_id for s in self.sections)
+
+    def section(self, section_id: str) -> SectionWiring:
+        """The wiring of one section; ``ValueError`` naming the valid ids."""
+        for wiring in self.sections:
+            if wiring.section_id == section_id:
+                return wiring
+        raise ValueError(f'no section {section_id!r} on this chip; sections are '
+                         f'{", ".join(self.section_ids)}')
+
+    def detector_groups(self) -> dict[str, tuple[int, ...]]:
+        """Detector indices by group, in detector order."""
+        groups: dict[str, list[int]] = {}
+        for index, detector_id in enumerate(self.detector_ids):
+            groups.setdefault(detector_group(detector_id), []).append(index)
+        return {group: tuple(indices) for group, indices in groups.items()}
+
+
+def detector_group(detector_id: str) -> str:
+    """Group (and topic name part) of a detector: ``inputs``, ``receivers`` or its MZI."""
+    if detector_id.startswith('in_r'):
+        return 'inputs'
+    if detector_id.startswith('rx_r'):
+        return 'receivers'
+    return detector_id.rsplit('_', 1)[0]
+
+
+def chip_structure(layout: MeshLayout, input_stage: str = 'modulators',
+                   output_screen: bool = True) -> ChipStructure:
+    """Heaters, detectors and section wiring of a chip built around ``layout``."""
+    if input_stage not in ('modulators', 'generator'):
+        raise ValueError(f'unknown input stage {input_stage!r}: allowed are '
+                         'modulators, generator')
+    if input_stage == 'generator' and layout.n_modes != 2:
+        raise ValueError('the generator input stage feeds 2 modes only')
+    n_modes = layout.n_modes
+    heaters = []
+    if input_stage == 'generator':
+        heaters.append(Heater('gen_r0_psi', 'psi', -1, -1.0, 0.0))
+    for index, site in enumerate(layout.sites):
+        heaters.append(Heater(f'{site.name}_phi', 'phi', index, 2.0 * site.column,
+                              site.row + 1.0))
+        heaters.append(Heater(f'{site.name}_theta', 'theta', index,
+                              2.0 * site.column + 1.0, float(site.row)))
+    if output_screen:
+        x = 2.0 * layout.n_columns
+        heaters += [Heater(f'out_r{m}_delta', 'screen', -1, x, float(m)) for m in range(n_modes)]
+    heater_index = {h.heater_id: i for i, h in enumerate(heaters)}
+    ids: list[str] = []
+    sections = []
+    if input_stage == 'generator':
+        ids += ['gen_r0_a1', 'gen_r0_a2']
+        sections.append(SectionWiring('gen_r0_psi', 'psi', heater_index['gen_r0_psi'], 0,
+                                      (0, 1), ()))
+    else:
+        ids += [f'in_r{m}' for m in range(n_modes)]
+    last_on_mode = list(range(n_modes))
+    for site in layout.sites:
+        b2, c1, c2 = len(ids), len(ids) + 1, len(ids) + 2
+        ids += [f'{site.name}_b2', f'{site.name}_c1', f'{site.name}_c2']
+        upstream = (last_on_mode[site.row], last_on_mode[site.row + 1])
+        sections.append(SectionWiring(f'{site.name}_phi', 'phi', heater_index[f'{site.name}_phi'],
+                                      b2, (c1, c2), upstream))
+        sections.append(SectionWiring(f'{site.name}_theta', 'theta',
+                                      heater_index[f'{site.name}_theta'], c1, (c1, c2),
+                                      (b2, c1, c2)))
+        last_on_mode[site.row], last_on_mode[site.row + 1] = c1, c2
+    n_transparent = len(ids)
+    for m in range(n_modes - 1):
+        ids += [f'rx_r{m}_{k}' for k in ('gp', 'gm', 'hp', 'hm')]
+    return ChipStructure(layout, input_stage, tuple(heaters), tuple(ids), n_transparent,
+                         tuple(sections))
+
+
+def paper_structure() -> ChipStructure:
+    """The paper's chip (Fig. 4): psi generator, one gate, one receiver, no output screen."""
+    return chip_structure(mesh_layout(2, 'clements'), 'generator', output_screen=False)
+
+
+def mesh_structure(n_modes: int, topology: str = 'clements') -> ChipStructure:
+    """An N x N chip: modulators, mesh, output phase screen, receivers."""
+    return chip_structure(mesh_layout(n_modes, topology))
+
+
 class Chip:
     """A seeded simulated chip with ``step(heater_voltages, dt) -> currents``."""
 
-    def __init__(self, layout: MeshLayout, profile: NoiseProfile, rng: np.random.Generator,
-                 input_stage: str = 'modulators', output_screen: bool = True) -> None:
-        if input_stage not in ('modulators', 'generator'):
-            raise ValueError(f'unknown input stage {input_stage!r}: allowed are '
-                             'modulators, generator')
-        if input_stage == 'generator' and layout.n_modes != 2:
-            raise ValueError('the generator input stage feeds 2 modes only')
-        self.layout = layout
+    def __init__(self, structure: ChipStructure, profile: NoiseProfile,
+                 rng: np.random.Generator) -> None:
+        self.structure = structure
+        self.layout = structure.layout
         self.profile = profile
         self.rng = rng
-        self.input_stage = input_stage
-        self.n_modes = layout.n_modes
+        self.input_stage = structure.input_stage
+        self.n_modes = structure.layout.n_modes
+        self.heaters = structure.heaters
+        self.heater_ids = structure.heater_ids
+        self.detector_ids = structure.detector_ids
+        self.n_transparent = structure.n_transparent
+        self.sections = structure.sections
+        kinds = np.array([h.kind for h in self.heaters])
+        self._psi, self._phi, self._theta, self._screen = (
+            np.flatnonzero(kinds == kind) for kind in ('psi', 'phi', 'theta', 'screen'))
         self.laser_on = True
         self.time_s = 0.0
-        self._build_heaters(output_screen)
-        self._build_detectors()
         self._sample_device()
         self._input_vector = np.zeros(self.n_modes, dtype=complex)
         self._input_vector[0] = 1.0
@@ -102,65 +212,12 @@ class Chip:
     def mesh(cls, n_modes: int, topology: str, profile: NoiseProfile,
              rng: np.random.Generator) -> 'Chip':
         """Build an N x N chip: modulators, mesh, output phase screen, receivers."""
-        return cls(mesh_layout(n_modes, topology), profile, rng)
+        return cls(mesh_structure(n_modes, topology), profile, rng)
 
     @classmethod
     def paper(cls, profile: NoiseProfile, rng: np.random.Generator) -> 'Chip':
         """Build the paper's chip (Fig. 4): psi generator, one gate, one receiver."""
-        return cls(mesh_layout(2, 'clements'), profile, rng, input_stage='generator',
-                   output_screen=False)
-
-    # Construction ------------------------------------------------------
-    def _build_heaters(self, output_screen: bool) -> None:
-        heaters = []
-        if self.input_stage == 'generator':
-            heaters.append(Heater('gen_r0_psi', 'psi', -1, -1.0, 0.0))
-        for index, site in enumerate(self.layout.sites):
-            heaters.append(Heater(f'{site.name}_phi', 'phi', index, 2.0 * site.column,
-                                  site.row + 1.0))
-            heaters.append(Heater(f'{site.name}_theta', 'theta', index,
-                                  2.0 * site.column + 1.0, float(site.row)))
-        if output_screen:
-            x = 2.0 * self.layout.n_columns
-            heaters += [Heater(f'out_r{m}_delta', 'screen', -1, x, float(m))
-                        for m in range(self.n_modes)]
-        self.heaters = tuple(heaters)
-        self.heater_ids = tuple(h.heater_id for h in heaters)
-        kinds = np.array([h.kind for h in heaters])
-        self._psi = np.flatnonzero(kinds == 'psi')
-        self._phi = np.flatnonzero(kinds == 'phi')
-        self._theta = np.flatnonzero(kinds == 'theta')
-        self._screen = np.flatnonzero(kinds == 'screen')
-
-    def _build_detectors(self) -> None:
-        ids: list[str] = []
-        if self.input_stage == 'generator':
-            ids += ['gen_r0_a1', 'gen_r0_a2']
-        else:
-            ids += [f'in_r{m}' for m in range(self.n_modes)]
-        last_on_mode = list(range(self.n_modes))
-        sections = []
-        heater_index = {h: i for i, h in enumerate(self.heater_ids)}
-        if self.input_stage == 'generator':
-            sections.append(SectionWiring('gen_r0_psi', 'psi', heater_index['gen_r0_psi'], 0,
-                                          (0, 1), ()))
-        for site in self.layout.sites:
-            base = len(ids)
-            ids += [f'{site.name}_b2', f'{site.name}_c1', f'{site.name}_c2']
-            b2, c1, c2 = base, base + 1, base + 2
-            upstream = (last_on_mode[site.row], last_on_mode[site.row + 1])
-            sections.append(SectionWiring(f'{site.name}_phi', 'phi',
-                                          heater_index[f'{site.name}_phi'], b2, (c1, c2),
-                                          upstream))
-            sections.append(SectionWiring(f'{site.name}_theta', 'theta',
-                                          heater_index[f'{site.name}_theta'], c1, (c1, c2),
-                                          (b2, c1, c2)))
-            last_on_mode[site.row], last_on_mode[site.row + 1] = c1, c2
-        self.n_transparent = len(ids)
-        for m in range(self.n_modes - 1):
-            ids += [f'rx_r{m}_{k}' for k in ('gp', 'gm', 'hp', 'hm')]
-        self.detector_ids = tuple(ids)
-        self.sections = tuple(sections)
+        return cls(paper_structure(), profile, rng)
 
     def _sample_device(self) -> None:
         p, rng = self.profile, self.rng
