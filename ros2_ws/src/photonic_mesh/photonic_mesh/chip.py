@@ -99,7 +99,7 @@ class ChipStructure:
         return tuple(s.section_id for s in self.sections)
 
     def section(self, section_id: str) -> SectionWiring:
-        """The wiring of one section; ``ValueError`` naming the valid ids."""
+        """Return the wiring of one section; ``ValueError`` naming the valid ids."""
         for wiring in self.sections:
             if wiring.section_id == section_id:
                 return wiring
@@ -171,12 +171,12 @@ def chip_structure(layout: MeshLayout, input_stage: str = 'modulators',
 
 
 def paper_structure() -> ChipStructure:
-    """The paper's chip (Fig. 4): psi generator, one gate, one receiver, no output screen."""
+    """Describe the paper's chip (Fig. 4): psi generator, one gate, one receiver."""
     return chip_structure(mesh_layout(2, 'clements'), 'generator', output_screen=False)
 
 
 def mesh_structure(n_modes: int, topology: str = 'clements') -> ChipStructure:
-    """An N x N chip: modulators, mesh, output phase screen, receivers."""
+    """Describe an N x N chip: modulators, mesh, output phase screen, receivers."""
     return chip_structure(mesh_layout(n_modes, topology))
 
 
@@ -367,3 +367,21 @@ class Chip:
             output_fields=self._last_fields.get('outputs',
                                                 np.zeros(self.n_modes, complex)).copy(),
         )
+
+
+CHIP_KINDS = ('paper', 'mesh')
+
+
+def make_structure(chip: str, n_modes: int = 2, topology: str = 'clements') -> ChipStructure:
+    """Return the structure of the ``paper`` chip or of an ``n_modes`` ``mesh`` chip."""
+    if chip == 'paper':
+        return paper_structure()
+    if chip == 'mesh':
+        return mesh_structure(n_modes, topology)
+    raise ValueError(f'unknown chip {chip!r}: allowed are {", ".join(CHIP_KINDS)}')
+
+
+def make_chip(chip: str, n_modes: int, topology: str, profile: NoiseProfile,
+              rng: np.random.Generator) -> Chip:
+    """Build a simulated chip of the kind ``make_structure`` describes."""
+    return Chip(make_structure(chip, n_modes, topology), profile, rng)

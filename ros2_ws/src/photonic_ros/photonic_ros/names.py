@@ -1,0 +1,45 @@
+"""Topic and service names of the graph (DESIGN.md: /chip/..., /mesh/<section_id>/...).
+
+Section controllers are nodes named ``<section_id>`` in namespace ``/mesh``,
+so their private names ``~/state`` etc. resolve to the names below.
+"""
+
+CHIP_NAMESPACE = '/chip'
+MESH_NAMESPACE = '/mesh'
+RECEIVERS = '/chip/receivers'
+GROUND_TRUTH = '/chip/ground_truth'
+SET_INPUT_VECTOR = '/chip/set_input_vector'
+INJECT_DISTURBANCE = '/chip/inject_disturbance'
+SET_LASER = '/chip/set_laser'
+CLOCK = '/clock'
+DIAGNOSTICS = '/diagnostics'
+
+
+def photocurrents(group: str) -> str:
+    """Topic of one detector group, e.g. ``/chip/mzi_c0_r0/photocurrents``."""
+    return f'{CHIP_NAMESPACE}/{group}/photocurrents'
+
+
+def section_node(section_id: str) -> str:
+    """Fully qualified name of a section's controller node."""
+    return f'{MESH_NAMESPACE}/{section_id}'
+
+
+def heater_command(section_id: str) -> str:
+    """Topic a section's controller publishes its heater command on."""
+    return f'{section_node(section_id)}/heater_command'
+
+
+def section_state(section_id: str) -> str:
+    """Topic of a section's SectionState."""
+    return f'{section_node(section_id)}/state'
+
+
+def section_config(section_id: str) -> str:
+    """Latched topic of a section's SectionConfig."""
+    return f'{section_node(section_id)}/config'
+
+
+def set_target(section_id: str) -> str:
+    """Service that sets a section's target PR and slope."""
+    return f'{section_node(section_id)}/set_target'

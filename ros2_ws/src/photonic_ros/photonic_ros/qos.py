@@ -1,0 +1,21 @@
+"""QoS profiles of the graph, one place for every node (DESIGN.md conventions).
+
+Lockstep data (photocurrents, receiver readings, heater commands, /clock) is
+reliable so no sample is lost; its depth covers a burst of samples while a
+subscriber is busy. State that late joiners need (section configs) is
+reliable and transient local. Telemetry that may drop (states, ground truth,
+diagnostics) is reliable with a short queue, so a bag records all of it
+while a slow viewer only delays itself.
+"""
+
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+LOCKSTEP = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+                      reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.VOLATILE)
+TELEMETRY = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=50,
+                       reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.VOLATILE)
+LATCHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                     reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
