@@ -46,6 +46,12 @@ done
 LD_LIBRARY_PATH="$(printf '%s' "$LD_LIBRARY_PATH" | tr -s ':' | sed -e 's/^://' -e 's/:$//')"
 export LD_LIBRARY_PATH _ROS_WHEELS_BOOTSTRAP_COMPLETE=1
 
+# The project's command-line tool, photonic (installed like any ros2 run executable).
+case ":$PATH:" in
+    *":$_photonic_root/ros2_ws/install/photonic_cli/lib/photonic_cli:"*) ;;
+    *) export PATH="$_photonic_root/ros2_ws/install/photonic_cli/lib/photonic_cli:$PATH" ;;
+esac
+
 export ROS_VERSION=2 ROS_PYTHON_VERSION=3 ROS_DISTRO=jazzy
 # Fast DDS is the only middleware the wheels ship; name it explicitly.
 export RMW_IMPLEMENTATION="${RMW_IMPLEMENTATION:-rmw_fastrtps_cpp}"

@@ -1,0 +1,1 @@
+"""The photonic command-line tool (thin equivalents of ros2 launch and friends)."""

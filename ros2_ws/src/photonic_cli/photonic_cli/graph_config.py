@@ -1,0 +1,202 @@
+"""The graph's YAML config: what ``photonic up`` (and the launch file) start.
+
+Pure Python (no rclpy), so it is tested on its own. A config looks like::
+
+    chip:                      # photonic_chip_node parameters
+      chip: paper              # paper | mesh
+      n_modes: 2
+      seed: 1
+      noise_profile: paper
+      clock_mode: lockstep     # lockstep | realtime
+    controllers:
+      mode: hosted             # hosted: one process | processes: one per section
+      parameters: {law: sine}  # SectionController parameters for every section
+      sections:                # per-section parameters, by section id
+        gen_r0_psi: {target_pr: 0.5, slope: 1}
+    program:                   # optional, mesh chips: targets for a unitary
+      unitary: haar            # haar (seeded) or a list of rows of [re, im]
+      seed: 3
+    discovery: auto            # auto | localhost | server
+
+``program`` turns a target unitary into every section's target and slope and
+the chip's input (calibration) vector with the core's chooser, so a mesh can
+be locked without the orchestrator.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from photonic_mesh.chip import ChipStructure, make_structure
+from photonic_mesh.closed_loop import plan_for_unitary
+
+CONTROLLER_MODES = ('hosted', 'processes')
+DISCOVERY_MODES = ('auto', 'localhost', 'server')
+# DESIGN.md: localhost discovery saw at most 32 processes per domain.
+LOCALHOST_PROCESS_LIMIT = 30
+_TOP_KEYS = {'chip', 'controllers', 'program', 'discovery'}
+
+
+class ConfigError(ValueError):
+    """A config that cannot be started, with what was wrong and what is allowed."""
+
+
+@dataclass(frozen=True)
+class GraphConfig:
+    """A validated graph config."""
+
+    chip: dict[str, Any]
+    controller_mode: str
+    common: dict[str, Any]
+    sections: dict[str, dict[str, Any]]
+    structure: ChipStructure
+    discovery: str = 'auto'
+    input_vector: tuple[complex, ...] | None = None
+    source: str = '<dict>'
+
+    @property
+    def lockstep(self) -> bool:
+        """True when the chip runs in lockstep simulated time."""
+        return self.chip.get('clock_mode', 'lockstep') == 'lockstep'
+
+    @property
+    def n_processes(self) -> int:
+        """Processes ``up`` starts: the chip plus the controllers."""
+        return 1 + (1 if self.controller_mode == 'hosted' else len(self.sections))
+
+    def use_discovery_server(self) -> bool:
+        """Whether the graph needs the Fast DDS discovery server (past 30 processes)."""
+        if self.discovery == 'auto':
+            return self.n_processes > LOCALHOST_PROCESS_LIMIT
+        return self.discovery == 'server'
+
+    def section_parameters(self, section_id: str) -> dict[str, Any]:
+        """Every parameter of one section's controller node."""
+        params = {'chip': self.chip.get('chip', 'paper'),
+                  'n_modes': int(self.structure.layout.n_modes),
+                  'topology': self.structure.layout.topology}
+        params.update(self.common)
+        params.update(self.sections[section_id])
+        params['section_id'] = section_id
+        params['autostart'] = True
+        if self.lockstep:
+            params['use_sim_time'] = True
+        return params
+
+    def chip_parameters(self) -> dict[str, Any]:
+        """Every parameter of the chip node."""
+        params = dict(self.chip)
+        if self.input_vector is not None:
+            params['input_vector_real'] = [float(np.real(v)) for v in self.input_vector]
+            params['input_vector_imag'] = [float(np.imag(v)) for v in self.input_vector]
+        return params
+
+    def params_file(self) -> dict[str, Any]:
+        """Return a ROS parameters file keyed by node name, for ``--params-file``."""
+        doc: dict[str, Any] = {'/chip': {'ros__parameters': self.chip_parameters()}}
+        for section_id in self.sections:
+            doc[f'/mesh/{section_id}'] = {'ros__parameters': self.section_parameters(section_id)}
+        return doc
+
+
+def _mapping(value: Any, where: str) -> dict[str, Any]:
+    if value is None:
+        return {}
+    if not isinstance(value, dict):
+        raise ConfigError(f'{where} must be a mapping of names to values, got {value!r}')
+    return dict(value)
+
+
+def _unitary(spec: Any, n_modes: int) -> np.ndarray:
+    try:
+        matrix = np.array([[complex(*entry) if isinstance(entry, (list, tuple)) else
+                            complex(entry) for entry in row] for row in spec])
+    except (TypeError, ValueError) as error:
+        raise ConfigError('program.unitary must be "haar" or a list of rows whose entries '
+                          f'are numbers or [re, im] pairs: {error}') from None
+    if matrix.shape != (n_modes, n_modes):
+        raise ConfigError(f'program.unitary is {matrix.shape}, the chip has {n_modes} modes')
+    return matrix
+
+
+def parse_config(document: Any, source: str = '<dict>') -> GraphConfig:
+    """Validate a config document (the parsed YAML) and expand ``program``."""
+    doc = _mapping(document, 'the config')
+    unknown = sorted(set(doc) - _TOP_KEYS)
+    if unknown:
+        raise ConfigError(f'{source}: unknown top-level keys {unknown}; allowed: '
+                          f'{sorted(_TOP_KEYS)}')
+    chip = _mapping(doc.get('chip'), 'chip')
+    chip.setdefault('chip', 'paper')
+    try:
+        structure = make_structure(chip['chip'], int(chip.get('n_modes', 2)),
+                                   chip.get('topology', 'clements'))
+    except (TypeError, ValueError) as error:
+        raise ConfigError(f'{source}: chip: {error}') from None
+    controllers = _mapping(doc.get('controllers'), 'controllers')
+    mode = controllers.get('mode', 'hosted')
+    if mode not in CONTROLLER_MODES:
+        raise ConfigError(f'{source}: controllers.mode {mode!r}: allowed are '
+                          f'{", ".join(CONTROLLER_MODES)}')
+    common = _mapping(controllers.get('parameters'), 'controllers.parameters')
+    given = _mapping(controllers.get('sections'), 'controllers.sections')
+    valid = set(structure.section_ids)
+    wrong = sorted(set(given) - valid)
+    if wrong:
+        raise ConfigError(f'{source}: no sections {wrong} on this chip; its sections are '
+                          f'{", ".join(structure.section_ids)}')
+    sections = {s: _mapping(given.get(s), f'controllers.sections.{s}')
+                for s in structure.section_ids}
+    discovery = doc.get('discovery', 'auto')
+    if discovery not in DISCOVERY_MODES:
+        raise ConfigError(f'{source}: discovery {discovery!r}: allowed are '
+                          f'{", ".join(DISCOVERY_MODES)}')
+    input_vector = None
+    if doc.get('program') is not None:
+        input_vector = _program(_mapping(doc['program'], 'program'), structure, sections, source)
+    return GraphConfig(chip=chip, controller_mode=mode, common=common, sections=sections,
+                       structure=structure, discovery=discovery, input_vector=input_vector,
+                       source=source)
+
+
+def _program(program: dict[str, Any], structure: ChipStructure,
+             sections: dict[str, dict[str, Any]], source: str) -> tuple[complex, ...]:
+    if structure.input_stage != 'modulators':
+        raise ConfigError(f'{source}: program needs a mesh chip (the paper chip sets its '
+                          'input with the psi loop; give its targets under controllers)')
+    n = structure.layout.n_modes
+    seed = int(program.get('seed', 0))
+    spec = program.get('unitary', 'haar')
+    if spec == 'haar':
+        from scipy.stats import unitary_group
+        target = unitary_group.rvs(n, random_state=seed) if n > 1 else np.eye(1)
+    else:
+        target = _unitary(spec, n)
+    try:
+        plan, _ = plan_for_unitary(target, structure.layout.topology,
+                                   np.random.default_rng(seed))
+    except ValueError as error:
+        raise ConfigError(f'{source}: program.unitary: {error}') from None
+    for t in plan.targets:
+        sections[t.section_id] = {'target_pr': t.target_pr, 'slope': t.slope,
+                                  **sections[t.section_id]}
+    return tuple(complex(v) for v in plan.calibration_vector)
+
+
+def load_config(path: str | Path) -> GraphConfig:
+    """Read and validate a YAML config file."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as error:
+        raise ConfigError(f'cannot read config {path}: {error.strerror}') from None
+    try:
+        document = yaml.safe_load(text)
+    except yaml.YAMLError as error:
+        raise ConfigError(f'{path} is not valid YAML: {error}') from None
+    return parse_config(document, str(path))

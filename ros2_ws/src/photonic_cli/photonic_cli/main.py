@@ -1,0 +1,168 @@
+"""``photonic``: the project's command-line tool.
+
+``photonic up CONFIG`` starts the whole graph from one YAML config (the chip
+node and every section controller, hosted in one process or one process per
+section, with the Fast DDS discovery server past 30 processes) and stops it
+cleanly on Ctrl-C or SIGTERM. ``ros2 launch`` is not on the wheel route; on a
+full install the same config can be started with the launch file.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import yaml
+
+from .graph_config import ConfigError, GraphConfig, load_config
+from .processes import discovery_server_argv, find_executable, free_port, Supervisor
+
+
+def graph_commands(config: GraphConfig, params_file: Path) -> list[tuple[str, list[str]]]:
+    """List the processes of the graph: (name, argv) for the chip and the controllers."""
+    ros_args = ['--ros-args', '--params-file', str(params_file)]
+    commands = [('chip', [str(find_executable('photonic_chip_node', 'chip_node')), *ros_args,
+                          '-r', '__node:=chip'])]
+    layout = config.structure.layout
+    if config.controller_mode == 'hosted':
+        commands.append(('controllers', [
+            str(find_executable('section_controller_node', 'hosted')),
+            '--chip', config.chip.get('chip', 'paper'), '--n-modes', str(layout.n_modes),
+            '--topology', layout.topology, '--autostart', *ros_args]))
+    else:
+        executable = str(find_executable('section_controller_node', 'section_controller'))
+        for section_id in config.sections:
+            commands.append((section_id, [executable, *ros_args, '-r', f'__node:={section_id}',
+                                          '-r', '__ns:=/mesh']))
+    return commands
+
+
+def _stop_on_signals() -> dict[str, bool]:
+    flag = {'stop': False}
+
+    def handler(signum: int, frame: object) -> None:
+        flag['stop'] = True
+    signal.signal(signal.SIGINT, handler)
+    signal.signal(signal.SIGTERM, handler)
+    return flag
+
+
+def up(args: argparse.Namespace) -> int:
+    """Run ``photonic up``; returns the exit code."""
+    try:
+        config = load_config(args.config)
+    except ConfigError as error:
+        print(f'photonic up: error: {error}', file=sys.stderr)
+        return 2
+    flag = _stop_on_signals()
+    workdir = Path(tempfile.mkdtemp(prefix='photonic_up_'))
+    params_file = workdir / 'params.yaml'
+    params_file.write_text(yaml.safe_dump(config.params_file(), sort_keys=False))
+    env = dict(os.environ)
+    log_dir = Path(args.log_dir) if args.log_dir else None
+    supervisor = Supervisor(env, log_dir)
+    monitor = None
+    code = 0
+    try:
+        if config.use_discovery_server():
+            port = free_port()
+            supervisor.start('discovery_server', discovery_server_argv(port))
+            env['ROS_DISCOVERY_SERVER'] = f'127.0.0.1:{port}'
+            os.environ['ROS_DISCOVERY_SERVER'] = env['ROS_DISCOVERY_SERVER']
+        commands = graph_commands(config, params_file)
+        for name, argv in commands:
+            supervisor.start(name, argv)
+        print(f'photonic up: started {len(commands)} processes from {config.source} '
+              f'({len(config.sections)} sections, controllers {config.controller_mode})',
+              flush=True)
+        if args.until_locked is not None:
+            monitor = _Monitor(config)
+        start = time.monotonic()
+        while not flag['stop']:
+            dead = supervisor.failed()
+            if dead:
+                names = ', '.join(f'{c.name} (exit {c.process.returncode})' for c in dead)
+                print(f'photonic up: error: {names} stopped; stopping the graph',
+                      file=sys.stderr)
+                code = 1
+                break
+            elapsed = time.monotonic() - start
+            if args.duration is not None and elapsed >= args.duration:
+                break
+            if monitor is not None:
+                monitor.spin(0.1)
+                if monitor.node.all_locked():
+                    monitor.print(f'locked after {elapsed:.1f} s')
+                    break
+                if elapsed >= args.until_locked:
+                    monitor.print(f'NOT locked after {args.until_locked:.0f} s')
+                    code = 1
+                    break
+            else:
+                time.sleep(0.1)
+    finally:
+        if monitor is not None:
+            monitor.close()
+        results = supervisor.stop()
+        for path in workdir.iterdir():
+            path.unlink()
+        workdir.rmdir()
+    unclean = {n: c for n, c in results.items() if c not in (0, -signal.SIGINT)}
+    print(f'photonic up: stopped {len(results)} processes'
+          + (f'; not clean: {unclean}' if unclean else ''), flush=True)
+    return code
+
+
+class _Monitor:
+    """The lock monitor node on its own context (imported lazily: rclpy is heavy)."""
+
+    def __init__(self, config: GraphConfig) -> None:
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+        from .monitor import LockMonitor
+        self._rclpy = rclpy
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context, signal_handler_options=rclpy.SignalHandlerOptions.NO)
+        self.node = LockMonitor(config.sections, context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+
+    def spin(self, seconds: float) -> None:
+        deadline = time.monotonic() + seconds
+        while time.monotonic() < deadline:
+            self.executor.spin_once(timeout_sec=max(0.0, deadline - time.monotonic()))
+
+    def print(self, title: str) -> None:
+        from rich.console import Console
+        Console().print(self.node.table(title))
+
+    def close(self) -> None:
+        self.executor.shutdown()
+        self.node.destroy_node()
+        self._rclpy.try_shutdown(context=self.context)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """Build the argument parser of ``photonic``."""
+    parser = argparse.ArgumentParser(prog='photonic', description=__doc__.splitlines()[0])
+    commands = parser.add_subparsers(dest='command', required=True)
+    up_parser = commands.add_parser('up', help='start the graph from a YAML config')
+    up_parser.add_argument('config', help='graph config (see photonic_cli/graph_config.py)')
+    up_parser.add_argument('--duration', type=float, help='stop after this many seconds')
+    up_parser.add_argument('--until-locked', type=float, metavar='TIMEOUT_S',
+                           help='print the sections and stop once all are locked '
+                                '(exit 1 if not within TIMEOUT_S)')
+    up_parser.add_argument('--log-dir', help='write the output of each process to DIR/<name>.log')
+    up_parser.set_defaults(run=up)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Entry point of the ``photonic`` console script."""
+    args = build_parser().parse_args(argv)
+    sys.exit(args.run(args))

@@ -1,0 +1,91 @@
+"""Tests of the graph config that ``photonic up`` starts (no ROS needed)."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from photonic_cli.graph_config import ConfigError, load_config, parse_config
+from photonic_mesh.closed_loop import plan_for_unitary
+
+CONFIG_DIR = Path(__file__).resolve().parent.parent / 'config'
+
+
+def test_paper_gate_config_gives_every_node_its_parameters():
+    config = load_config(CONFIG_DIR / 'paper_gate.yaml')
+    assert config.structure.section_ids == ('gen_r0_psi', 'mzi_c0_r0_phi', 'mzi_c0_r0_theta')
+    params = config.params_file()
+    assert params['/chip']['ros__parameters']['noise_profile'] == 'paper'
+    phi = params['/mesh/mzi_c0_r0_phi']['ros__parameters']
+    assert phi['target_pr'] == pytest.approx(0.2061) and phi['slope'] == 1
+    assert phi['section_id'] == 'mzi_c0_r0_phi' and phi['chip'] == 'paper'
+    assert phi['use_sim_time'] is True and phi['autostart'] is True
+    assert phi['lock_average'] == 10
+    assert not config.use_discovery_server()
+    # The file round-trips through YAML as ROS reads it.
+    assert yaml.safe_load(yaml.safe_dump(params)) == params
+
+
+def test_program_block_plans_targets_and_the_calibration_vector():
+    config = load_config(CONFIG_DIR / 'mesh4.yaml')
+    from scipy.stats import unitary_group
+    plan, _ = plan_for_unitary(unitary_group.rvs(4, random_state=3), 'clements',
+                               np.random.default_rng(3))
+    for target in plan.targets:
+        assert config.sections[target.section_id]['target_pr'] == target.target_pr
+        assert config.sections[target.section_id]['slope'] == target.slope
+    np.testing.assert_allclose(config.input_vector, plan.calibration_vector)
+    chip = config.chip_parameters()
+    assert len(chip['input_vector_real']) == 4 and len(chip['input_vector_imag']) == 4
+
+
+def test_explicit_section_parameters_win_over_the_program():
+    config = parse_config({'chip': {'chip': 'mesh', 'n_modes': 2},
+                           'program': {'unitary': [[0, 1], [1, 0]]},
+                           'controllers': {'sections': {'mzi_c0_r0_phi': {'target_pr': 0.3}}}})
+    assert config.sections['mzi_c0_r0_phi']['target_pr'] == 0.3
+    assert 'target_pr' in config.sections['mzi_c0_r0_theta']
+
+
+def test_processes_mode_past_thirty_processes_uses_the_discovery_server():
+    config = parse_config({'chip': {'chip': 'mesh', 'n_modes': 6},
+                           'controllers': {'mode': 'processes'}})
+    assert config.n_processes == 31
+    assert config.use_discovery_server()
+    hosted = parse_config({'chip': {'chip': 'mesh', 'n_modes': 6}})
+    assert hosted.n_processes == 2 and not hosted.use_discovery_server()
+    forced = parse_config({'chip': {'chip': 'paper'}, 'discovery': 'server'})
+    assert forced.use_discovery_server()
+
+
+@pytest.mark.parametrize('document, message', [
+    ({'chips': {}}, 'unknown top-level keys'),
+    ({'chip': {'chip': 'crystal'}}, 'allowed are paper, mesh'),
+    ({'chip': {'chip': 'mesh', 'n_modes': 1}}, 'modes >= 2'),
+    ({'chip': {'chip': 'mesh', 'topology': 'hexagonal'}}, 'unknown topology'),
+    ({'controllers': {'mode': 'threads'}}, 'allowed are hosted, processes'),
+    ({'controllers': {'sections': {'mzi_c9_r0_phi': {}}}}, 'no sections'),
+    ({'controllers': {'parameters': [1, 2]}}, 'must be a mapping'),
+    ({'discovery': 'multicast'}, 'allowed are auto, localhost, server'),
+    ({'program': {'unitary': 'haar'}}, 'needs a mesh chip'),
+    ({'chip': {'chip': 'mesh', 'n_modes': 2}, 'program': {'unitary': [[1, 1], [1, 1]]}},
+     'not unitary'),
+    ({'chip': {'chip': 'mesh', 'n_modes': 2}, 'program': {'unitary': [[1, 0, 0]]}},
+     'the chip has 2 modes'),
+    ({'chip': {'chip': 'mesh', 'n_modes': 2}, 'program': {'unitary': [['a', 0], [0, 1]]}},
+     'numbers or \\[re, im\\] pairs'),
+    ([1, 2, 3], 'must be a mapping'),
+])
+def test_bad_configs_say_what_is_wrong(document, message):
+    with pytest.raises(ConfigError, match=message):
+        parse_config(document)
+
+
+def test_unreadable_and_invalid_yaml_files(tmp_path):
+    with pytest.raises(ConfigError, match='cannot read config'):
+        load_config(tmp_path / 'missing.yaml')
+    bad = tmp_path / 'bad.yaml'
+    bad.write_text('chip: [unclosed\n')
+    with pytest.raises(ConfigError, match='not valid YAML'):
+        load_config(bad)
