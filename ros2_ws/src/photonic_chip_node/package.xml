@@ -12,7 +12,15 @@
   <exec_depend>rclpy</exec_depend>
   <exec_depend>photonic_interfaces</exec_depend>
   <exec_depend>photonic_mesh</exec_depend>
+  <exec_depend>photonic_ros</exec_depend>
+  <exec_depend>builtin_interfaces</exec_depend>
+  <exec_depend>diagnostic_msgs</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
+  <exec_depend>rosgraph_msgs</exec_depend>
+  <exec_depend>std_srvs</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
 
+  <test_depend>ament_index_python</test_depend>
   <test_depend>python3-pytest</test_depend>
 
   <export>

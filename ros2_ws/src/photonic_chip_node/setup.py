@@ -34,6 +34,8 @@ setup(
     description='ROS 2 node simulating the photonic integrated circuit.',
     license='Apache-2.0',
     entry_points={
-        'console_scripts': [],
+        'console_scripts': [
+            'chip_node = photonic_chip_node.chip_node:main',
+        ],
     },
 )

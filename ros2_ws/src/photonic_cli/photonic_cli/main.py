@@ -76,8 +76,9 @@ def up(args: argparse.Namespace) -> int:
             os.environ['ROS_DISCOVERY_SERVER'] = env['ROS_DISCOVERY_SERVER']
         commands = graph_commands(config, params_file)
         for name, argv in commands:
-            supervisor.start(name, argv)
-        print(f'photonic up: started {len(commands)} processes from {config.source} '
+            child = supervisor.start(name, argv)
+            print(f'photonic up: started {name} (pid {child.process.pid})', flush=True)
+        print(f'photonic up: {len(commands)} processes from {config.source} '
               f'({len(config.sections)} sections, controllers {config.controller_mode})',
               flush=True)
         if args.until_locked is not None:

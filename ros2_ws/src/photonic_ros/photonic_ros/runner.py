@@ -32,9 +32,16 @@ def spin_nodes(nodes: Sequence[Node], executor_kind: str = 'events',
         executor.add_node(node)
     try:
         while rclpy.ok(context=context):
-            executor.spin_once(timeout_sec=timeout_sec)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
+            try:
+                executor.spin_once(timeout_sec=timeout_sec)
+            except (KeyboardInterrupt, ExternalShutdownException):
+                break
+            except Exception:
+                # A callback running while SIGTERM shuts the context down fails
+                # on the invalid context: that is the shutdown, not an error.
+                if rclpy.ok(context=context):
+                    raise
+                break
     finally:
         executor.shutdown()
         for node in nodes:
