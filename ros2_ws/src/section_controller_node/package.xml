@@ -12,6 +12,12 @@
   <exec_depend>rclpy</exec_depend>
   <exec_depend>photonic_interfaces</exec_depend>
   <exec_depend>photonic_mesh</exec_depend>
+  <exec_depend>photonic_ros</exec_depend>
+  <exec_depend>builtin_interfaces</exec_depend>
+  <exec_depend>diagnostic_msgs</exec_depend>
+  <exec_depend>lifecycle_msgs</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

@@ -34,6 +34,9 @@ setup(
     description='ROS 2 lifecycle node closing one section feedback loop.',
     license='Apache-2.0',
     entry_points={
-        'console_scripts': [],
+        'console_scripts': [
+            'section_controller = section_controller_node.section_controller:main',
+            'hosted = section_controller_node.hosted:main',
+        ],
     },
 )

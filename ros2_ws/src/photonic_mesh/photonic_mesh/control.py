@@ -193,6 +193,8 @@ class SectionBank:
                           * 2 * np.pi / cfg.power_per_2pi_w)
         else:
             phase_step = self._sine_step(pr, np.asarray(amplitude, dtype=float))
+        # Held sections take no steps, so they sweep nothing either.
+        phase_step = np.where(self.active, phase_step, 0.0)
         phase_step = self._handle_unreachable(error, phase_step, np.asarray(amplitude, float))
         step = phase_step * cfg.power_per_2pi_w / (2 * np.pi)
         self.power = np.where(self.active, self.power + step, self.power)
@@ -237,7 +239,7 @@ class SectionBank:
         self._sweep_amp_low = np.minimum(self._sweep_amp_low, amplitude)
         self._sweep_amp_high = np.maximum(self._sweep_amp_high, amplitude)
         steady = self._sweep_amp_high - self._sweep_amp_low < cfg.unreachable_amplitude_change
-        enter = (~self.saturated & (np.abs(self._sweep) > cfg.unreachable_sweep_rad)
+        enter = (self.active & ~self.saturated & (np.abs(self._sweep) > cfg.unreachable_sweep_rad)
                  & (self._sweep_ticks >= cfg.unreachable_min_samples)
                  & (self._best_error < cfg.unreachable_max_gap) & steady)
         if np.any(enter):

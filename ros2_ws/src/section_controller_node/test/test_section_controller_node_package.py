@@ -1,4 +1,4 @@
-"""Checks of the section_controller_node package skeleton (the node comes in a later issue)."""
+"""Checks of the section_controller_node package: metadata, entry points, installed config."""
 
 import importlib
 from pathlib import Path
@@ -18,3 +18,10 @@ def test_package_xml_names_the_package_and_its_dependencies():
     assert xml.findtext('name') == PACKAGE
     exec_depends = {element.text for element in xml.iter('exec_depend')}
     assert {'rclpy', 'photonic_interfaces', 'photonic_mesh'} <= exec_depends
+
+
+def test_setup_declares_the_executables_and_installs_the_config():
+    setup = (ROOT / 'setup.py').read_text()
+    assert "'section_controller = section_controller_node.section_controller:main'" in setup
+    assert "'hosted = section_controller_node.hosted:main'" in setup
+    assert (ROOT / 'config' / 'controllers.yaml').is_file()
