@@ -2,16 +2,37 @@
 
 The EventsExecutor is several times faster with many nodes in one process,
 but its ``spin()`` ignores SIGINT/SIGTERM (DESIGN.md), so every executor is
-driven with ``spin_once(timeout_sec=...)`` while ``rclpy.ok()``.
+driven with ``spin_once(timeout_sec=...)``. rclpy's own signal handling
+raises KeyboardInterrupt inside whatever callback runs, which the
+EventsExecutor reports as a fatal callback error; ``run`` installs handlers
+that only ask the loop to stop, so the nodes finish their callback, are
+destroyed and the context shuts down in order.
 """
 
 from __future__ import annotations
 
+import signal
 from typing import Callable, Sequence
 
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
+
+
+class StopFlag:
+    """Set by SIGINT/SIGTERM; the spin loop checks it between callbacks."""
+
+    def __init__(self) -> None:
+        self.stop = False
+
+    def install(self) -> None:
+        """Handle SIGINT and SIGTERM by setting the flag."""
+        for signum in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(signum, self._handle)
+
+    def _handle(self, signum: int, frame: object) -> None:
+        self.stop = True
 
 
 def make_executor(kind: str = 'events', context: rclpy.context.Context | None = None):
@@ -25,20 +46,21 @@ def make_executor(kind: str = 'events', context: rclpy.context.Context | None = 
 
 
 def spin_nodes(nodes: Sequence[Node], executor_kind: str = 'events',
-               context: rclpy.context.Context | None = None, timeout_sec: float = 0.1) -> None:
-    """Spin ``nodes`` on one executor until shutdown; destroys them afterwards."""
+               context: rclpy.context.Context | None = None, timeout_sec: float = 0.1,
+               stop: StopFlag | None = None) -> None:
+    """Spin ``nodes`` on one executor until shutdown or ``stop``; destroys them afterwards."""
     executor = make_executor(executor_kind, context)
     for node in nodes:
         executor.add_node(node)
     try:
-        while rclpy.ok(context=context):
+        while rclpy.ok(context=context) and not (stop is not None and stop.stop):
             try:
                 executor.spin_once(timeout_sec=timeout_sec)
             except (KeyboardInterrupt, ExternalShutdownException):
                 break
             except Exception:
-                # A callback running while SIGTERM shuts the context down fails
-                # on the invalid context: that is the shutdown, not an error.
+                # A callback running while the context shuts down fails on the
+                # invalid context: that is the shutdown, not an error.
                 if rclpy.ok(context=context):
                     raise
                 break
@@ -50,10 +72,12 @@ def spin_nodes(nodes: Sequence[Node], executor_kind: str = 'events',
 
 def run(make_nodes: Callable[[], Sequence[Node]], args: list[str] | None = None,
         executor_kind: str = 'events') -> None:
-    """Entry-point body: init rclpy, build nodes, spin, always shut down."""
-    rclpy.init(args=args)
+    """Entry-point body: init rclpy, build nodes, spin until a signal, always shut down."""
+    stop = StopFlag()
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    stop.install()
     try:
-        spin_nodes(make_nodes(), executor_kind)
+        spin_nodes(make_nodes(), executor_kind, stop=stop)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
