@@ -1,0 +1,139 @@
+"""The real chip node and real section controllers on one executor, for integration tests.
+
+Everything runs on DDS in the test's private context and ROS domain; a probe
+node listens to states, commands and ground truth (ground truth only to judge
+the result) and can drive heaters that have no controller, answering the
+lockstep samples itself.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Callable
+
+import numpy as np
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+
+from photonic_chip_node.chip_node import ChipNode, section_groups
+from photonic_interfaces.msg import GroundTruth, HeaterCommand, Photocurrents, SectionState
+from photonic_mesh.chip import detector_group, make_structure
+from photonic_ros import names, qos
+from photonic_ros.runner import make_executor
+from section_controller_node.section_controller import SectionController
+
+
+def _parameters(values: dict[str, Any]) -> list[Parameter]:
+    return [Parameter(name, value=value) for name, value in values.items()]
+
+
+class Graph:
+    """A lockstep graph: chip, controllers for ``targets``, heaters driven by the probe."""
+
+    def __init__(self, context: Any, chip: dict[str, Any],
+                 targets: dict[str, tuple[float, int]], common: dict[str, Any] | None = None,
+                 driven: dict[str, Callable[[int], float]] | None = None) -> None:
+        self.context = context
+        self.executor = make_executor('events', context)
+        kind = chip.get('chip', 'paper')
+        n_modes, topology = chip.get('n_modes', 2), chip.get('topology', 'clements')
+        self.structure = make_structure(kind, n_modes, topology)
+        self.driven = dict(driven or {})
+        chip = {'startup_timeout_s': 20.0, 'lockstep_timeout_s': 5.0, **chip,
+                'expected_sections': [*targets, *self.driven]}
+        self.chip = ChipNode(context=context, parameter_overrides=_parameters(chip))
+        self.controllers: dict[str, SectionController] = {}
+        for section_id, (target, slope) in targets.items():
+            values = {'chip': kind, 'n_modes': n_modes, 'topology': topology,
+                      'target_pr': float(target), 'slope': int(slope), 'use_sim_time': True,
+                      'autostart': True, **(common or {})}
+            self.controllers[section_id] = SectionController(
+                section_id, context=context, parameter_overrides=_parameters(values))
+        self.probe = Node('probe', context=context)
+        self.states: dict[str, list[SectionState]] = {s: [] for s in targets}
+        self.commands: dict[str, list[HeaterCommand]] = {s: [] for s in self.structure.section_ids}
+        self.truth: GroundTruth | None = None
+        for section_id in targets:
+            self.probe.create_subscription(SectionState, names.section_state(section_id),
+                                           self._on_state, qos.TELEMETRY)
+        for section_id in self.structure.section_ids:
+            self.probe.create_subscription(HeaterCommand, names.heater_command(section_id),
+                                           self._on_command, qos.LOCKSTEP)
+        self.probe.create_subscription(GroundTruth, names.GROUND_TRUTH, self._on_truth,
+                                       qos.TELEMETRY)
+        self._drive_publishers = {}
+        groups = section_groups(self.structure)
+        for section_id in self.driven:
+            sensor_group = detector_group(self.structure.detector_ids[
+                self.structure.section(section_id).sensor])
+            self._drive_publishers[section_id] = self.probe.create_publisher(
+                HeaterCommand, names.heater_command(section_id), qos.LOCKSTEP)
+            # Read every group the section would read (the chip waits for
+            # them at startup); answer once per sample, on the sensor's group.
+            for group in groups[section_id]:
+                answer = (lambda msg, s=section_id: self._answer(s, msg)) \
+                    if group == sensor_group else (lambda msg: None)
+                self.probe.create_subscription(Photocurrents, names.photocurrents(group),
+                                               answer, qos.LOCKSTEP)
+        for node in (self.chip, *self.controllers.values(), self.probe):
+            self.executor.add_node(node)
+
+    def _on_state(self, msg: SectionState) -> None:
+        self.states[msg.section_id].append(msg)
+
+    def _on_command(self, msg: HeaterCommand) -> None:
+        self.commands[msg.section_id].append(msg)
+
+    def _on_truth(self, msg: GroundTruth) -> None:
+        self.truth = msg
+
+    def _answer(self, section_id: str, msg: Photocurrents) -> None:
+        voltage = float(self.driven[section_id](int(msg.sample)))
+        command = HeaterCommand(sample=msg.sample, section_id=section_id,
+                                heater_id=section_id, voltage_v=voltage, active=True)
+        command.header.stamp = msg.header.stamp
+        self._drive_publishers[section_id].publish(command)
+
+    # Waiting -------------------------------------------------------------------------
+    def spin_until(self, condition: Callable[[], bool], spin_until: Callable[..., bool],
+                   timeout_s: float) -> bool:
+        """Spin until ``condition`` holds or ``timeout_s`` passes."""
+        return spin_until(self.executor, condition, timeout_s, 0.01)
+
+    @property
+    def sample(self) -> int:
+        """The last sample the chip published (-1 before the first)."""
+        return -1 if self.truth is None else int(self.truth.sample)
+
+    def latest(self, section_id: str) -> SectionState | None:
+        """The newest state of a section."""
+        states = self.states[section_id]
+        return states[-1] if states else None
+
+    def locked(self, sections: list[str] | None = None, target: float | None = None) -> bool:
+        """Every named section (default: all) reports a lock (on ``target`` if given)."""
+        for section_id in sections or list(self.controllers):
+            state = self.latest(section_id)
+            if state is None or not state.locked:
+                return False
+            if target is not None and abs(state.target_pr - target) > 1e-12:
+                return False
+        return True
+
+    def truth_unitary(self) -> np.ndarray:
+        """The ground-truth matrix of the last sample."""
+        assert self.truth is not None
+        n = self.truth.n_modes
+        return (np.array(self.truth.unitary_real) + 1j * np.array(self.truth.unitary_imag)
+                ).reshape(n, n)
+
+    def truth_phase(self, heater_id: str) -> float:
+        """A heater's actual phase mod 2 pi."""
+        assert self.truth is not None
+        index = list(self.truth.heater_ids).index(heater_id)
+        return float(np.mod(self.truth.heater_phases_rad[index], 2 * np.pi))
+
+    def close(self) -> None:
+        """Destroy every node (the context is the fixture's)."""
+        self.executor.shutdown()
+        for node in (self.chip, *self.controllers.values(), self.probe):
+            node.destroy_node()
