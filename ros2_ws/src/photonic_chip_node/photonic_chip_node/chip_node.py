@@ -118,6 +118,9 @@ _RUNTIME_PARAMETERS: dict[str, tuple[Any, str, bool, Any, Any]] = {
                      'measure dark current', True, _int_range(0, 2 ** 31 - 1), None),
     'max_samples': (0, 'stop stepping after this many samples (0: run forever)', False,
                     _int_range(0, 2 ** 63 - 1), None),
+    'wait_for_observers': (0, 'lockstep: before sample 0 also wait for this many subscribers '
+                           'of /chip/ground_truth (a recorder or evaluator that must see the '
+                           'run from its start)', True, _int_range(0, 1000), None),
     'initial_voltage_v': (0.0, 'voltage (V) on every heater before its first command', True,
                           None, _float_range(0.0, 1000.0)),
 }
@@ -196,6 +199,7 @@ class ChipNode(Node):
         self._startup_timeout_s = float(value('startup_timeout_s'))
         self._dark_samples = int(value('dark_samples'))
         self._max_samples = int(value('max_samples'))
+        self._wait_for_observers = int(value('wait_for_observers'))
         self._heater_index = {h: i for i, h in enumerate(structure.heater_ids)}
         self._section_heater = {s: self._heater_index[s] for s in structure.section_ids
                                 if s in self._heater_index}
@@ -528,6 +532,8 @@ class ChipNode(Node):
                 readers[group] = readers.get(group, 0) + 1
         groups = tuple(g for g, n in readers.items() if g in self._group_publisher_of
                        and self._group_publisher_of[g].get_subscription_count() < n)
+        if self._truth_publisher.get_subscription_count() < self._wait_for_observers:
+            groups += (names.GROUND_TRUTH,)
         return sections, groups
 
     def _on_startup_poll(self) -> None:

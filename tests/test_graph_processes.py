@@ -1,0 +1,175 @@
+"""The graph started by ``photonic up``: hosted vs one process per section, clean shutdown."""
+
+import os
+import re
+import shutil
+import signal
+import subprocess
+import time
+from pathlib import Path
+
+import pytest
+from rclpy.node import Node
+
+from photonic_interfaces.msg import GroundTruth, HeaterCommand, SectionState
+from photonic_mesh.chip import make_structure
+from photonic_ros import names, qos
+from photonic_ros.runner import make_executor
+
+pytestmark = pytest.mark.ros
+
+CONFIG_DIR = Path(__file__).resolve().parent.parent / 'ros2_ws/src/photonic_cli/config'
+MESH4 = (CONFIG_DIR / 'mesh4.yaml').read_text()
+
+
+def photonic() -> str:
+    path = shutil.which('photonic')
+    assert path, 'photonic is not on PATH (source scripts/env.sh)'
+    return path
+
+
+class Recorder(Node):
+    """Records every heater command and section state of a chip's sections."""
+
+    def __init__(self, context, section_ids):
+        super().__init__('recorder', context=context)
+        self.commands = {s: {} for s in section_ids}
+        self.states = {}
+        # The chip waits for this subscriber before sample 0 (wait_for_observers).
+        self.create_subscription(GroundTruth, names.GROUND_TRUTH, lambda msg: None,
+                                 qos.TELEMETRY)
+        for section_id in section_ids:
+            self.create_subscription(HeaterCommand, names.heater_command(section_id),
+                                     self._on_command, qos.LOCKSTEP)
+            self.create_subscription(SectionState, names.section_state(section_id),
+                                     self._on_state, qos.TELEMETRY)
+
+    def _on_command(self, msg):
+        self.commands[msg.section_id][msg.sample] = msg.voltage_v
+
+    def _on_state(self, msg):
+        self.states[msg.section_id] = msg
+
+
+def start_up(config: Path, log: Path, *extra: str) -> subprocess.Popen:
+    with open(log, 'wb') as output:
+        return subprocess.Popen([photonic(), 'up', str(config), *extra], stdout=output,
+                                stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
+
+
+def spin_while_running(executor, process, timeout_s):
+    deadline = time.monotonic() + timeout_s
+    while process.poll() is None:
+        if time.monotonic() > deadline:
+            process.kill()
+            process.wait(10)
+            pytest.fail(f'photonic up did not finish within {timeout_s} s')
+        executor.spin_once(timeout_sec=0.05)
+
+
+def test_4x4_mesh_locks_hosted_and_as_processes_to_the_same_commands(
+        ros_context, tmp_path, fastdds_shm_cleanup):
+    sections = make_structure('mesh', 4).section_ids
+    runs = {}
+    for mode in ('hosted', 'processes'):
+        config = tmp_path / f'{mode}.yaml'
+        config.write_text(MESH4.replace('mode: hosted', f'mode: {mode}')
+                          .replace('clock_mode: lockstep', 'clock_mode: lockstep\n'
+                                   '  wait_for_observers: 1'))
+        recorder = Recorder(ros_context, sections)
+        executor = make_executor('single', ros_context)
+        executor.add_node(recorder)
+        log = tmp_path / f'{mode}.log'
+        process = start_up(config, log, '--until-locked', '120')
+        try:
+            spin_while_running(executor, process, 180)
+        finally:
+            executor.shutdown()
+            recorder.destroy_node()
+        text = log.read_text()
+        assert process.returncode == 0, text[-3000:]
+        assert 'locked after' in text
+        runs[mode] = recorder.commands
+    hosted, separate = runs['hosted'], runs['processes']
+    for section_id in sections:
+        common = sorted(set(hosted[section_id]) & set(separate[section_id]))
+        assert len(common) >= 50, f'{section_id}: only {len(common)} samples in both runs'
+        assert [hosted[section_id][k] for k in common] == \
+            [separate[section_id][k] for k in common], section_id
+
+
+def _pids(log: Path) -> dict[str, int]:
+    return {m.group(1): int(m.group(2))
+            for m in re.finditer(r'started (\S+) \(pid (\d+)\)', log.read_text())}
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    try:
+        with open(f'/proc/{pid}/stat') as stat:
+            return stat.read().split(') ')[1][0] != 'Z'
+    except OSError:
+        return False
+
+
+def _wait_running(ros_context, spin_until, process, sections, timeout_s=60.0):
+    recorder = Recorder(ros_context, sections)
+    executor = make_executor('single', ros_context)
+    executor.add_node(recorder)
+    try:
+        assert spin_until(executor, lambda: len(recorder.states) == len(sections)
+                          or process.poll() is not None, timeout_s)
+    finally:
+        executor.shutdown()
+        recorder.destroy_node()
+    assert process.poll() is None, 'photonic up stopped early'
+
+
+@pytest.mark.parametrize('signum', [signal.SIGINT, signal.SIGTERM], ids=['sigint', 'sigterm'])
+def test_up_stops_every_process_cleanly_on_a_signal(ros_context, spin_until, tmp_path, signum,
+                                                    fastdds_shm_cleanup):
+    log = tmp_path / 'up.log'
+    process = start_up(CONFIG_DIR / 'paper_gate.yaml', log)
+    try:
+        _wait_running(ros_context, spin_until, process, make_structure('paper').section_ids)
+        children = _pids(log)
+        assert set(children) == {'chip', 'controllers'}
+        process.send_signal(signum)
+        process.wait(30)
+    finally:
+        if process.poll() is None:
+            process.kill()
+            process.wait(10)
+    text = log.read_text()
+    assert process.returncode == 0, text[-3000:]
+    assert 'stopped 2 processes' in text and 'not clean' not in text
+    assert 'Traceback' not in text
+    assert not [name for name, pid in children.items() if _alive(pid)]
+
+
+def test_children_die_with_a_killed_up(ros_context, spin_until, tmp_path, fastdds_shm_cleanup):
+    log = tmp_path / 'up.log'
+    process = start_up(CONFIG_DIR / 'paper_gate.yaml', log)
+    try:
+        _wait_running(ros_context, spin_until, process, make_structure('paper').section_ids)
+        children = _pids(log)
+    finally:
+        process.kill()
+        process.wait(10)
+    deadline = time.monotonic() + 30
+    while any(_alive(pid) for pid in children.values()) and time.monotonic() < deadline:
+        time.sleep(0.1)  # polling for processes to exit, with a deadline
+    assert not [name for name, pid in children.items() if _alive(pid)]
+
+
+def test_bad_config_is_a_clear_error_and_starts_nothing(tmp_path):
+    config = tmp_path / 'bad.yaml'
+    config.write_text('chip: {chip: mesh, n_modes: 4}\ncontrollers: {mode: threads}\n')
+    result = subprocess.run([photonic(), 'up', str(config)], capture_output=True, text=True,
+                            timeout=60)
+    assert result.returncode == 2
+    assert 'controllers.mode' in result.stderr and 'allowed are hosted, processes' in result.stderr
+    assert 'started' not in result.stdout
