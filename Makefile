@@ -34,8 +34,12 @@ test: setup
 test-core: setup
 	@$(IN_ENV) python -m pytest ros2_ws/src/photonic_mesh/test -m 'not ros' $(PYTEST_ARGS)
 
+# The demo: the core on its own, then the ROS graph (chip node and lifecycle
+# controllers in lockstep) locking the paper's gate, printed and shut down.
 demo: setup
 	@$(IN_ENV) python -m photonic_mesh.demo
+	@$(IN_ENV) env ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST photonic up \
+		ros2_ws/src/photonic_cli/config/paper_gate.yaml --until-locked 60
 
 lint: setup
 	@$(IN_ENV) python -m pytest tests/test_lint.py $(PYTEST_ARGS)

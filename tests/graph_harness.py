@@ -105,7 +105,7 @@ class Graph:
         return -1 if self.truth is None else int(self.truth.sample)
 
     def latest(self, section_id: str) -> SectionState | None:
-        """The newest state of a section."""
+        """Return the newest state of a section."""
         states = self.states[section_id]
         return states[-1] if states else None
 
@@ -120,14 +120,14 @@ class Graph:
         return True
 
     def truth_unitary(self) -> np.ndarray:
-        """The ground-truth matrix of the last sample."""
+        """Return the ground-truth matrix of the last sample."""
         assert self.truth is not None
         n = self.truth.n_modes
         return (np.array(self.truth.unitary_real) + 1j * np.array(self.truth.unitary_imag)
                 ).reshape(n, n)
 
     def truth_phase(self, heater_id: str) -> float:
-        """A heater's actual phase mod 2 pi."""
+        """Return a heater's actual phase mod 2 pi."""
         assert self.truth is not None
         index = list(self.truth.heater_ids).index(heater_id)
         return float(np.mod(self.truth.heater_phases_rad[index], 2 * np.pi))

@@ -173,3 +173,20 @@ def test_bad_config_is_a_clear_error_and_starts_nothing(tmp_path):
     assert result.returncode == 2
     assert 'controllers.mode' in result.stderr and 'allowed are hosted, processes' in result.stderr
     assert 'started' not in result.stdout
+
+
+def test_processes_lock_through_the_discovery_server(tmp_path, fastdds_shm_cleanup):
+    """The path taken past 30 processes, forced on the 4x4 mesh (13 processes + server)."""
+    config = tmp_path / 'server.yaml'
+    config.write_text(MESH4.replace('mode: hosted', 'mode: processes') + 'discovery: server\n')
+    log = tmp_path / 'up.log'
+    process = start_up(config, log, '--until-locked', '120')
+    try:
+        process.wait(180)
+    finally:
+        if process.poll() is None:
+            process.kill()
+            process.wait(10)
+    text = log.read_text()
+    assert process.returncode == 0, text[-3000:]
+    assert 'started discovery_server' in text and 'locked after' in text

@@ -22,6 +22,8 @@ ALL_PACKAGES = (
     'photonic_chip_node',
     'section_controller_node',
     'mvm_orchestrator',
+    'photonic_ros',
+    'photonic_cli',
 )
 AMENT_PYTHON_PACKAGES = ALL_PACKAGES[1:]
 TOPIC = '/test_workspace/photocurrents'

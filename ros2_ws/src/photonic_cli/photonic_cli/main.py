@@ -71,7 +71,9 @@ def up(args: argparse.Namespace) -> int:
     try:
         if config.use_discovery_server():
             port = free_port()
-            supervisor.start('discovery_server', discovery_server_argv(port))
+            server = supervisor.start('discovery_server', discovery_server_argv(port))
+            print(f'photonic up: started discovery_server (pid {server.process.pid}) on '
+                  f'127.0.0.1:{port}', flush=True)
             env['ROS_DISCOVERY_SERVER'] = f'127.0.0.1:{port}'
             os.environ['ROS_DISCOVERY_SERVER'] = env['ROS_DISCOVERY_SERVER']
         commands = graph_commands(config, params_file)
@@ -140,7 +142,10 @@ class _Monitor:
 
     def print(self, title: str) -> None:
         from rich.console import Console
-        Console().print(self.node.table(title))
+        console = Console()
+        if not console.is_terminal:
+            console = Console(width=110)  # logs and pipes: room for every column
+        console.print(self.node.table(title))
 
     def close(self) -> None:
         self.executor.shutdown()
