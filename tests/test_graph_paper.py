@@ -157,3 +157,13 @@ def test_fig7_theta_loop_jumps_to_keep_its_slope_while_phi_sweeps(graphs, spin_u
         outside[max(0, jump - 20):jump + 30] = False
     assert np.all(errors[outside] < 1e-2)
     assert np.count_nonzero(~outside) < 0.25 * len(errors)
+
+
+def test_paper_gate_locks_in_real_time_too(graphs, spin_until):
+    """The chip free-runs at its sample rate on the wall clock; loops still lock."""
+    graph = graphs({'chip': 'paper', 'seed': 7, 'noise_profile': 'paper', 'clock_mode': 'realtime',
+                    'sample_rate_hz': 200.0}, PAPER_TARGETS,
+                   common={'lock_average': 10, 'use_sim_time': False})
+    assert graph.spin_until(graph.locked, spin_until, 30.0)
+    periods = [s.loop_period_s for s in graph.states['mzi_c0_r0_phi'][-50:]]
+    assert 0.5 / 200 < np.median(periods) < 2.0 / 200

@@ -63,9 +63,8 @@ def up(args: argparse.Namespace) -> int:
     workdir = Path(tempfile.mkdtemp(prefix='photonic_up_'))
     params_file = workdir / 'params.yaml'
     params_file.write_text(yaml.safe_dump(config.params_file(), sort_keys=False))
-    env = dict(os.environ)
     log_dir = Path(args.log_dir) if args.log_dir else None
-    supervisor = Supervisor(env, log_dir)
+    supervisor = Supervisor(dict(os.environ), log_dir)
     monitor = None
     code = 0
     try:
@@ -74,8 +73,9 @@ def up(args: argparse.Namespace) -> int:
             server = supervisor.start('discovery_server', discovery_server_argv(port))
             print(f'photonic up: started discovery_server (pid {server.process.pid}) on '
                   f'127.0.0.1:{port}', flush=True)
-            env['ROS_DISCOVERY_SERVER'] = f'127.0.0.1:{port}'
-            os.environ['ROS_DISCOVERY_SERVER'] = env['ROS_DISCOVERY_SERVER']
+            # Every process of the graph, and the monitor here, use the server.
+            os.environ['ROS_DISCOVERY_SERVER'] = f'127.0.0.1:{port}'
+            supervisor.env['ROS_DISCOVERY_SERVER'] = os.environ['ROS_DISCOVERY_SERVER']
         commands = graph_commands(config, params_file)
         for name, argv in commands:
             child = supervisor.start(name, argv)

@@ -76,7 +76,7 @@ class Supervisor:
         """Children that exited (any exit is a failure while the graph should run)."""
         return [c for c in self.children if c.process.poll() is not None]
 
-    def stop(self, timeout_s: float = 10.0) -> dict[str, int]:
+    def stop(self, timeout_s: float = 20.0) -> dict[str, int]:
         """SIGINT every child, then SIGTERM, then SIGKILL after ``timeout_s`` each."""
         for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
             alive = [c for c in self.children if c.process.poll() is None]
