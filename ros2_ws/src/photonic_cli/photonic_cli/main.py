@@ -126,13 +126,15 @@ class _Monitor:
 
     def __init__(self, config: GraphConfig) -> None:
         import rclpy
-        from rclpy.executors import SingleThreadedExecutor
+        from photonic_ros.runner import make_executor
         from .monitor import LockMonitor
         self._rclpy = rclpy
         self.context = rclpy.Context()
         rclpy.init(context=self.context, signal_handler_options=rclpy.SignalHandlerOptions.NO)
         self.node = LockMonitor(config.sections, context=self.context)
-        self.executor = SingleThreadedExecutor(context=self.context)
+        # The EventsExecutor serves messages in arrival order; the single-threaded
+        # one takes the first ready subscription and starves the last of many.
+        self.executor = make_executor('events', self.context)
         self.executor.add_node(self.node)
 
     def spin(self, seconds: float) -> None:
