@@ -3,8 +3,10 @@
 For each N the graph (chip node + one lifecycle controller per section,
 hosted in one process or one process per section) locks a seeded Haar
 unitary with the ideal profile; an observer in this process times samples
-100..100+T on /chip/ground_truth. The floor is rclpy_floor.py's K nodes with
-one reading in and K answers out, in one process with the EventsExecutor.
+100..100+T on /chip/ground_truth. All runs, and the observer, use the Fast
+DDS discovery server (localhost discovery stops at 32 processes). The floor
+is rclpy_floor.py's K nodes with one reading in and K answers out, in one
+process with the EventsExecutor and localhost discovery.
 Run: ``python benchmarks/graph_lockstep.py [--sizes 2,4,8,16] [--processes 2,4]``.
 """
 
@@ -25,6 +27,7 @@ from rclpy.node import Node  # noqa: E402
 
 from photonic_interfaces.msg import GroundTruth  # noqa: E402
 from photonic_ros import names, qos  # noqa: E402
+from photonic_cli.processes import free_port  # noqa: E402
 from photonic_ros.runner import make_executor  # noqa: E402
 
 from rclpy_floor import ticks_per_second as floor_ticks_per_second  # noqa: E402
@@ -34,6 +37,8 @@ CONFIG = """\
 chip: {{chip: {chip}, n_modes: {n}, seed: 1, noise_profile: ideal, clock_mode: lockstep,
        wait_for_observers: 1, startup_timeout_s: 300.0}}
 controllers: {{mode: {mode}, parameters: {{law: sine}}}}
+discovery: server
+discovery_port: {port}
 {program}
 """
 
@@ -54,7 +59,11 @@ def graph_ticks_per_second(n: int, mode: str, ticks: int) -> float:
     """Ticks/s of one graph, from the observer's receive times."""
     chip = 'paper' if n == 2 and mode == 'paper' else 'mesh'
     program = '' if chip == 'paper' else 'program: {unitary: haar, seed: 1}'
-    text = CONFIG.format(chip=chip, n=n, mode=mode, program=program)
+    # Every run uses the discovery server on a fixed port, and so does the
+    # observer here: past 30 processes localhost discovery does not scale.
+    port = free_port()
+    os.environ['ROS_DISCOVERY_SERVER'] = f'127.0.0.1:{port}'
+    text = CONFIG.format(chip=chip, n=n, mode=mode, program=program, port=port)
     workdir = Path(tempfile.mkdtemp(prefix='bench_graph_'))
     config = workdir / 'graph.yaml'
     config.write_text(text)
@@ -87,6 +96,7 @@ def graph_ticks_per_second(n: int, mode: str, ticks: int) -> float:
         executor.shutdown()
         observer.destroy_node()
         rclpy.try_shutdown(context=context)
+        os.environ.pop('ROS_DISCOVERY_SERVER', None)
 
 
 def main() -> None:

@@ -17,6 +17,7 @@ Pure Python (no rclpy), so it is tested on its own. A config looks like::
       unitary: haar            # haar (seeded) or a list of rows of [re, im]
       seed: 3
     discovery: auto            # auto | localhost | server
+    discovery_port: 11811      # optional: fixed server port, so other tools can join
 
 ``program`` turns a target unitary into every section's target and slope and
 the chip's input (calibration) vector with the core's chooser, so a mesh can
@@ -39,7 +40,7 @@ CONTROLLER_MODES = ('hosted', 'processes')
 DISCOVERY_MODES = ('auto', 'localhost', 'server')
 # DESIGN.md: localhost discovery saw at most 32 processes per domain.
 LOCALHOST_PROCESS_LIMIT = 30
-_TOP_KEYS = {'chip', 'controllers', 'program', 'discovery'}
+_TOP_KEYS = {'chip', 'controllers', 'program', 'discovery', 'discovery_port'}
 
 
 class ConfigError(ValueError):
@@ -56,6 +57,7 @@ class GraphConfig:
     sections: dict[str, dict[str, Any]]
     structure: ChipStructure
     discovery: str = 'auto'
+    discovery_port: int | None = None
     input_vector: tuple[complex, ...] | None = None
     source: str = '<dict>'
 
@@ -156,12 +158,15 @@ def parse_config(document: Any, source: str = '<dict>') -> GraphConfig:
     if discovery not in DISCOVERY_MODES:
         raise ConfigError(f'{source}: discovery {discovery!r}: allowed are '
                           f'{", ".join(DISCOVERY_MODES)}')
+    port = doc.get('discovery_port')
+    if port is not None and (not isinstance(port, int) or not 1024 <= port <= 65535):
+        raise ConfigError(f'{source}: discovery_port {port!r}: give a port in 1024..65535')
     input_vector = None
     if doc.get('program') is not None:
         input_vector = _program(_mapping(doc['program'], 'program'), structure, sections, source)
     return GraphConfig(chip=chip, controller_mode=mode, common=common, sections=sections,
-                       structure=structure, discovery=discovery, input_vector=input_vector,
-                       source=source)
+                       structure=structure, discovery=discovery, discovery_port=port,
+                       input_vector=input_vector, source=source)
 
 
 def _program(program: dict[str, Any], structure: ChipStructure,

@@ -69,7 +69,7 @@ def up(args: argparse.Namespace) -> int:
     code = 0
     try:
         if config.use_discovery_server():
-            port = free_port()
+            port = config.discovery_port or free_port()
             server = supervisor.start('discovery_server', discovery_server_argv(port))
             print(f'photonic up: started discovery_server (pid {server.process.pid}) on '
                   f'127.0.0.1:{port}', flush=True)

@@ -68,6 +68,7 @@ def test_processes_mode_past_thirty_processes_uses_the_discovery_server():
     ({'controllers': {'sections': {'mzi_c9_r0_phi': {}}}}, 'no sections'),
     ({'controllers': {'parameters': [1, 2]}}, 'must be a mapping'),
     ({'discovery': 'multicast'}, 'allowed are auto, localhost, server'),
+    ({'discovery_port': 80}, 'port in 1024..65535'),
     ({'program': {'unitary': 'haar'}}, 'needs a mesh chip'),
     ({'chip': {'chip': 'mesh', 'n_modes': 2}, 'program': {'unitary': [[1, 1], [1, 1]]}},
      'not unitary'),
