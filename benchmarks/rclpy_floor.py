@@ -38,8 +38,11 @@ class Stepper(Node):
         self.sample = 0
         self.answers: set[int] = set()
         self.publisher = self.create_publisher(Photocurrents, '/floor/reading', qos.LOCKSTEP)
-        self.create_subscription(HeaterCommand, '/floor/command', self._on_command,
-                                 qos.LOCKSTEP)
+        # One command topic per responder, as in the graph: a shared topic's
+        # queue would drop answers of a burst larger than its depth.
+        for index in range(n_responders):
+            self.create_subscription(HeaterCommand, f'/floor/command_{index}',
+                                     self._on_command, qos.LOCKSTEP)
 
     def publish(self) -> None:
         msg = Photocurrents(sample=self.sample, laser_on=True, detector_ids=['d0', 'd1', 'd2'],
@@ -62,7 +65,8 @@ class Responder(Node):
     def __init__(self, index: int, **kwargs) -> None:
         super().__init__(f'responder_{index}', **kwargs)
         self.index = str(index)
-        self.publisher = self.create_publisher(HeaterCommand, '/floor/command', qos.LOCKSTEP)
+        self.publisher = self.create_publisher(HeaterCommand, f'/floor/command_{index}',
+                                               qos.LOCKSTEP)
         self.create_subscription(Photocurrents, '/floor/reading', self._on_reading, qos.LOCKSTEP)
 
     def _on_reading(self, msg: Photocurrents) -> None:
@@ -82,7 +86,7 @@ def ticks_per_second(n: int, ticks: int, executor_kind: str) -> float:
             executor.add_node(node)
         deadline = time.monotonic() + 60
         while (stepper.publisher.get_subscription_count() < n
-               or stepper.count_publishers('/floor/command') < n):
+               or any(stepper.count_publishers(f'/floor/command_{i}') < 1 for i in range(n))):
             executor.spin_once(timeout_sec=0.05)
             if time.monotonic() > deadline:
                 raise RuntimeError('discovery did not complete')

@@ -61,8 +61,7 @@ def spin_while_running(executor, process, timeout_s):
     deadline = time.monotonic() + timeout_s
     while process.poll() is None:
         if time.monotonic() > deadline:
-            process.kill()
-            process.wait(10)
+            _reap(process)
             pytest.fail(f'photonic up did not finish within {timeout_s} s')
         executor.spin_once(timeout_sec=0.05)
 
@@ -96,6 +95,13 @@ def test_4x4_mesh_locks_hosted_and_as_processes_to_the_same_commands(
         assert len(common) >= 50, f'{section_id}: only {len(common)} samples in both runs'
         assert [hosted[section_id][k] for k in common] == \
             [separate[section_id][k] for k in common], section_id
+
+
+def _reap(process: subprocess.Popen) -> None:
+    """Kill ``photonic up`` if a test left it running (its children follow it)."""
+    if process.poll() is None:
+        process.kill()
+        process.wait(10)
 
 
 def _pids(log: Path) -> dict[str, int]:
@@ -140,9 +146,7 @@ def test_up_stops_every_process_cleanly_on_a_signal(ros_context, spin_until, tmp
         process.send_signal(signum)
         process.wait(30)
     finally:
-        if process.poll() is None:
-            process.kill()
-            process.wait(10)
+        _reap(process)
     text = log.read_text()
     assert process.returncode == 0, text[-3000:]
     assert 'stopped 2 processes' in text and 'not clean' not in text
@@ -157,8 +161,7 @@ def test_children_die_with_a_killed_up(ros_context, spin_until, tmp_path, fastdd
         _wait_running(ros_context, spin_until, process, make_structure('paper').section_ids)
         children = _pids(log)
     finally:
-        process.kill()
-        process.wait(10)
+        _reap(process)
     deadline = time.monotonic() + 30
     while any(_alive(pid) for pid in children.values()) and time.monotonic() < deadline:
         time.sleep(0.1)  # polling for processes to exit, with a deadline
@@ -184,9 +187,7 @@ def test_processes_lock_through_the_discovery_server(tmp_path, fastdds_shm_clean
     try:
         process.wait(180)
     finally:
-        if process.poll() is None:
-            process.kill()
-            process.wait(10)
+        _reap(process)
     text = log.read_text()
     assert process.returncode == 0, text[-3000:]
     assert 'started discovery_server' in text and 'locked after' in text
