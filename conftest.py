@@ -222,7 +222,8 @@ def _ros_log_dir(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Path]:
 def fastdds_shm_tools() -> SimpleNamespace:
     """Give tests this module's shm helpers: ``snapshot``, ``groups``, ``remove_orphans``."""
     return SimpleNamespace(snapshot=_shm_snapshot, groups=fastdds_shm_groups,
-                           remove_orphans=remove_orphaned_fastdds_shm, shm_dir=SHM_DIR)
+                           remove_orphans=remove_orphaned_fastdds_shm, shm_dir=SHM_DIR,
+                           in_use=_group_in_use)
 
 
 @pytest.fixture

@@ -76,7 +76,7 @@ def test_4x4_mesh_locks_hosted_and_as_processes_to_the_same_commands(
                           .replace('clock_mode: lockstep', 'clock_mode: lockstep\n'
                                    '  wait_for_observers: 1'))
         recorder = Recorder(ros_context, sections)
-        executor = make_executor('events', ros_context)
+        executor = make_executor('single', ros_context)
         executor.add_node(recorder)
         log = tmp_path / f'{mode}.log'
         process = start_up(config, log, '--until-locked', '120')

@@ -291,12 +291,19 @@ def test_shm_files_of_killed_process_are_removed(fastdds_shm_tools):
         process.send_signal(signal.SIGKILL)
         process.wait(timeout=10)
         process.stdout.close()
-    leftover = fastdds_shm_tools.snapshot() - before
-    assert leftover, 'expected SIGKILL to leave shm files behind'
     time.sleep(1.1)  # the cleanup leaves files younger than a second alone
+
+    def orphans():
+        # Other processes of this run may own new files too: count only the
+        # groups no live process holds (the killed node's among them).
+        new = fastdds_shm_tools.snapshot() - before
+        return {name for base, names in fastdds_shm_tools.groups(new).items()
+                if not fastdds_shm_tools.in_use(base) for name in names}
+    leftover = orphans()
+    assert leftover, 'expected SIGKILL to leave shm files behind'
     removed = set(fastdds_shm_tools.remove_orphans(before))
     assert leftover <= removed
-    assert not (fastdds_shm_tools.snapshot() - before)
+    assert not orphans()
     assert not (removed & before), 'removed files that existed before the test'
 
 

@@ -2,7 +2,7 @@
 
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import assume, given, settings, strategies as st
 
 from photonic_mesh.chip import SectionWiring
 from photonic_mesh.control import ControllerConfig, Measurement, SectionBank, wrap_power
@@ -36,6 +36,13 @@ def final_phase_slope(offset, eta, power, amplitude=0.5):
 @given(target=st.floats(0.1, 0.9), slope=st.sampled_from([1, -1]),
        offset=st.floats(0, 2 * np.pi), start=st.floats(0.0, 0.2))
 def test_loop_locks_on_the_wanted_slope_from_anywhere(law, target, slope, offset, start):
+    # The other slope's solution is an equilibrium too, an unstable one: a
+    # start exactly on it (error 0) never moves in a noise-free plant, and
+    # any offset from it grows (test_wrong_branch_point_repels).
+    eta = 2 * np.pi / PERIOD
+    start_phase = offset + eta * start
+    wrong = (0.5 + 0.5 * np.sin(start_phase) - target, -slope * np.cos(start_phase))
+    assume(not (abs(wrong[0]) < 1e-9 and wrong[1] > 0))
     config = ControllerConfig(law=law)
     prs, powers, bank, eta = run_plant(config, target, slope, offset, start_power=start,
                                        samples=600 if law == 'integral' else 100)
