@@ -33,16 +33,26 @@ class Recorder(Node):
 
     def __init__(self, context, section_ids):
         super().__init__('recorder', context=context)
+        self.section_ids = list(section_ids)
         self.commands = {s: {} for s in section_ids}
         self.states = {}
-        # The chip waits for this subscriber before sample 0 (wait_for_observers).
-        self.create_subscription(GroundTruth, names.GROUND_TRUTH, lambda msg: None,
-                                 qos.TELEMETRY)
+        self.observing = False
         for section_id in section_ids:
             self.create_subscription(HeaterCommand, names.heater_command(section_id),
                                      self._on_command, qos.LOCKSTEP)
             self.create_subscription(SectionState, names.section_state(section_id),
                                      self._on_state, qos.TELEMETRY)
+
+    def connected(self):
+        """Every section's command publisher is matched."""
+        return all(self.count_publishers(names.heater_command(s)) >= 1
+                   for s in self.section_ids)
+
+    def observe(self):
+        """Subscribe to the ground truth: a chip with wait_for_observers starts now."""
+        self.truth_subscription = self.create_subscription(
+            GroundTruth, names.GROUND_TRUTH, lambda msg: None, qos.TELEMETRY)
+        self.observing = True
 
     def _on_command(self, msg):
         self.commands[msg.section_id][msg.sample] = msg.voltage_v
@@ -57,9 +67,12 @@ def start_up(config: Path, log: Path, *extra: str) -> subprocess.Popen:
                                 stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
 
 
-def spin_while_running(executor, process, timeout_s):
+def spin_while_running(executor, process, timeout_s, recorder=None):
+    """Spin until ``process`` exits; a recorder starts observing once connected."""
     deadline = time.monotonic() + timeout_s
     while process.poll() is None:
+        if recorder is not None and not recorder.observing and recorder.connected():
+            recorder.observe()
         if time.monotonic() > deadline:
             _reap(process)
             pytest.fail(f'photonic up did not finish within {timeout_s} s')
@@ -70,31 +83,46 @@ def test_4x4_mesh_locks_hosted_and_as_processes_to_the_same_commands(
         ros_context, tmp_path, fastdds_shm_cleanup):
     sections = make_structure('mesh', 4).section_ids
     runs = {}
-    for mode in ('hosted', 'processes'):
-        config = tmp_path / f'{mode}.yaml'
-        config.write_text(MESH4.replace('mode: hosted', f'mode: {mode}')
-                          .replace('clock_mode: lockstep', 'clock_mode: lockstep\n'
-                                   '  wait_for_observers: 1'))
-        recorder = Recorder(ros_context, sections)
-        executor = make_executor('single', ros_context)
-        executor.add_node(recorder)
-        log = tmp_path / f'{mode}.log'
-        process = start_up(config, log, '--until-locked', '120')
-        try:
-            spin_while_running(executor, process, 180)
-        finally:
-            executor.shutdown()
-            recorder.destroy_node()
-        text = log.read_text()
-        assert process.returncode == 0, text[-3000:]
-        assert 'locked after' in text
-        runs[mode] = recorder.commands
+    # One recorder on one EventsExecutor for both runs: the single-threaded
+    # executor starves the last of its 12 busy subscriptions.
+    recorder = Recorder(ros_context, sections)
+    executor = make_executor('events', ros_context)
+    executor.add_node(recorder)
+    try:
+        for mode in ('hosted', 'processes'):
+            config = tmp_path / f'{mode}.yaml'
+            config.write_text(MESH4.replace('mode: hosted', f'mode: {mode}')
+                              .replace('clock_mode: lockstep', 'clock_mode: lockstep\n'
+                                       '  wait_for_observers: 1'))
+            recorder.commands = {s: {} for s in sections}
+            log = tmp_path / f'{mode}.log'
+            process = start_up(config, log, '--until-locked', '120')
+            # The chip waits for the recorder's ground-truth subscription, which
+            # comes once the recorder hears every section: it sees sample 0 on.
+            spin_while_running(executor, process, 180, recorder)
+            recorder.destroy_subscription(recorder.truth_subscription)
+            recorder.observing = False
+            text = log.read_text()
+            assert process.returncode == 0, text[-3000:]
+            assert 'locked after' in text
+            runs[mode] = recorder.commands
+    finally:
+        executor.shutdown()
+        recorder.destroy_node()
     hosted, separate = runs['hosted'], runs['processes']
+    counts = {mode: sum(len(v) for v in run.values()) for mode, run in runs.items()}
+    assert min(counts.values()) > 0, f'commands recorded: {counts}'
     for section_id in sections:
         common = sorted(set(hosted[section_id]) & set(separate[section_id]))
-        assert len(common) >= 50, f'{section_id}: only {len(common)} samples in both runs'
+        assert len(common) >= 50, (f'{section_id}: only {len(common)} samples in both runs; '
+                                   f'hosted {_span(hosted[section_id])}, '
+                                   f'processes {_span(separate[section_id])}')
         assert [hosted[section_id][k] for k in common] == \
             [separate[section_id][k] for k in common], section_id
+
+
+def _span(samples):
+    return f'{len(samples)} samples {min(samples, default=None)}..{max(samples, default=None)}'
 
 
 def _reap(process: subprocess.Popen) -> None:
