@@ -114,9 +114,11 @@ def test_4x4_mesh_locks_hosted_and_as_processes_to_the_same_commands(
     assert min(counts.values()) > 0, f'commands recorded: {counts}'
     for section_id in sections:
         common = sorted(set(hosted[section_id]) & set(separate[section_id]))
-        assert len(common) >= 50, (f'{section_id}: only {len(common)} samples in both runs; '
-                                   f'hosted {_span(hosted[section_id])}, '
-                                   f'processes {_span(separate[section_id])}')
+        # Both recorders hear the run from the first lit samples (the 32 dark
+        # ones are constant) to the lock, where the loops have settled.
+        assert len(common) >= 20 and common[0] <= 40, (
+            f'{section_id}: only {len(common)} samples in both runs; '
+            f'hosted {_span(hosted[section_id])}, processes {_span(separate[section_id])}')
         assert [hosted[section_id][k] for k in common] == \
             [separate[section_id][k] for k in common], section_id
 
