@@ -132,22 +132,22 @@ class SectionBank:
         self.last_pr = np.full(n_sections, np.nan)
         self._recent_errors = np.zeros((config.lock_average, n_sections))
         self._samples = 0
-        self._reset_sweep(np.ones(n_sections, dtype=bool))
+        # Unreachable-target state: the sweep since the error last changed
+        # sign, and the climb towards the extremum of saturated sections.
+        n = n_sections
+        self._sweep = np.zeros(n)
+        self._sweep_ticks = np.zeros(n, dtype=np.int64)
+        self._sweep_amp_low = np.full(n, np.inf)
+        self._sweep_amp_high = np.full(n, -np.inf)
+        self._best_error = np.full(n, np.inf)
+        self._best_power = np.zeros(n)
+        self._error_sign = np.zeros(n)
+        self.saturated = np.zeros(n, dtype=bool)
+        self._climb_step = np.zeros(n)
+        self._climb_dir = np.ones(n)
+        self._climb_last = np.zeros(n)
 
     def _reset_sweep(self, where: NDArray[np.bool_]) -> None:
-        n = where.size
-        if not hasattr(self, '_sweep'):
-            self._sweep = np.zeros(n)
-            self._sweep_ticks = np.zeros(n, dtype=np.int64)
-            self._sweep_amp_low = np.full(n, np.inf)
-            self._sweep_amp_high = np.full(n, -np.inf)
-            self._best_error = np.full(n, np.inf)
-            self._best_power = np.zeros(n)
-            self._error_sign = np.zeros(n)
-            self.saturated = np.zeros(n, dtype=bool)
-            self._climb_step = np.zeros(n)
-            self._climb_dir = np.ones(n)
-            self._climb_last = np.zeros(n)
         self._sweep[where] = 0.0
         self._sweep_ticks[where] = 0
         self._sweep_amp_low[where] = np.inf
