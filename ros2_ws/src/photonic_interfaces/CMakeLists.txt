@@ -15,6 +15,8 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "srv/SetTarget.srv"
   "srv/SetInputVector.srv"
   "srv/InjectDisturbance.srv"
+  "srv/MatrixVectorProduct.srv"
+  "action/ProgramMesh.action"
   DEPENDENCIES std_msgs
 )
 

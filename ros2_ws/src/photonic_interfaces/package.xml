@@ -5,7 +5,8 @@
   <version>0.1.0</version>
   <description>
     Messages and services of the photonic mesh node graph: photocurrents,
-    heater commands, per-section controller state and targets. SI units.
+    heater commands, per-section controller state and targets, the orchestrator's
+    programming action and matrix-vector products. SI units.
   </description>
   <maintainer email="maintainers@photonic-mesh.invalid">photonic_mesh maintainers</maintainer>
   <license>Apache-2.0</license>
@@ -14,6 +15,7 @@
   <buildtool_depend>rosidl_default_generators</buildtool_depend>
 
   <depend>std_msgs</depend>
+  <depend>action_msgs</depend>
 
   <exec_depend>rosidl_default_runtime</exec_depend>
 

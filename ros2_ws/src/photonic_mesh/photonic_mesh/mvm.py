@@ -1,0 +1,218 @@
+r"""Matrix-vector products read from the chip's own detectors and receivers.
+
+Everything here works on what the orchestrator measures (dark-subtracted
+photocurrents, receiver diode currents, section PRs), never on ground truth:
+
+- the paper's input generator: which ``(PR(A), slope)`` of heater psi makes
+  a vector ``[E1, E2 e^{-j chi_A}]`` (chi_A is 0 on the +1 slope, pi on -1);
+- output vectors: power ratios from the output detectors, relative phases
+  ``chi_m = arg y_m - arg y_{m+1}`` from the coherent receivers (Eq. 4) minus
+  their calibrated offsets;
+- the receivers' calibration (Supplement 1): read them on a state whose
+  ``chi`` is known, the offset is the circular mean of the difference;
+- a matrix estimate from the sections' measured PRs and slopes: each
+  section's phase is solved from its PR given the light the calibration
+  vector brings it through the already solved upstream sections (ideal
+  couplers assumed), which gives the fidelity the chip itself reports.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable, Mapping
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .mesh import MeshLayout, MeshPhases, mesh_unitary, propagate
+from .metrics import MvmErrors, mvm_errors, wrap_phase
+from .mzi import section_response
+from .validation import check_vector
+
+ComplexArray = NDArray[np.complex128]
+FloatArray = NDArray[np.float64]
+
+# The paper's calibration vector: PR(A) = 50 % on the +1 slope (Sec. 4.3).
+PAPER_CALIBRATION = (0.5, 1)
+# The nine input vectors of the paper's MVM experiment (Sec. 4.3, Fig. 8):
+# the calibration vector, then PR(A) 20/40/60/80 % with chi_A = 0 and pi.
+PAPER_MVM_INPUTS = (PAPER_CALIBRATION,) + tuple(
+    (pr, slope) for slope in (1, -1) for pr in (0.2, 0.4, 0.6, 0.8))
+
+
+def generator_vector(pr_a: float, slope: int) -> ComplexArray:
+    """Input vector the psi generator makes when locked to ``pr_a`` on ``slope``."""
+    if not 0.0 <= pr_a <= 1.0:
+        raise ValueError(f'PR(A) must lie in [0, 1], got {pr_a}')
+    if slope not in (1, -1):
+        raise ValueError(f'slope must be +1 or -1, got {slope}')
+    sign = 1.0 if slope == 1 else -1.0
+    return np.array([np.sqrt(pr_a), sign * np.sqrt(1.0 - pr_a)], dtype=complex)
+
+
+def generator_setting(vector: ArrayLike, atol: float = 1e-6) -> tuple[float, int]:
+    """``(PR(A), slope)`` for heater psi that makes ``vector``; ValueError if it cannot.
+
+    The generator is one balanced MZI: it makes real vectors with a relative
+    phase of 0 or pi only (paper Sec. 3), up to a common phase.
+    """
+    v = check_vector(vector, 2, 'input vector')
+    v = v / np.linalg.norm(v)
+    pr_a = float(np.abs(v[0]) ** 2)
+    if min(abs(v[0]), abs(v[1])) < atol:
+        return pr_a, 1
+    chi = float(wrap_phase(np.angle(v[0]) - np.angle(v[1])))
+    if abs(chi) < atol:
+        return pr_a, 1
+    if abs(abs(chi) - np.pi) < atol:
+        return pr_a, -1
+    raise ValueError(f'the paper chip generates relative input phases of 0 or pi only, '
+                     f'got {chi:.6f} rad')
+
+
+def expected_output(unitary: ArrayLike, vector: ArrayLike) -> ComplexArray:
+    """``U x`` for a unit-norm ``x``."""
+    u = np.asarray(unitary, dtype=complex)
+    x = check_vector(vector, u.shape[0], 'input vector')
+    return u @ (x / np.linalg.norm(x))
+
+
+def relative_phases(vector: ArrayLike) -> FloatArray:
+    """``chi_m = arg y_m - arg y_{m+1}`` of adjacent outputs, wrapped to (-pi, pi]."""
+    y = np.asarray(vector, dtype=complex)
+    return wrap_phase(np.angle(y[:-1]) - np.angle(y[1:]))
+
+
+def power_ratios(powers: ArrayLike) -> FloatArray:
+    """Output power ratios ``P_m / sum P``; ValueError if no light is measured."""
+    p = np.clip(np.asarray(powers, dtype=float), 0.0, None)
+    total = float(p.sum())
+    if not total > 0.0:
+        raise ValueError('no light on the output detectors (is the laser on?)')
+    return p / total
+
+
+def circular_mean(phases: ArrayLike, axis: int = 0) -> FloatArray:
+    """Mean direction of phases (rad), wrapped to (-pi, pi]."""
+    return wrap_phase(np.angle(np.mean(np.exp(1j * np.asarray(phases, dtype=float)),
+                                       axis=axis)))
+
+
+def receiver_offsets(measured_chi: ArrayLike, known_chi: ArrayLike) -> FloatArray:
+    """Calibration offsets: circular mean of measured minus known (one row per reading)."""
+    measured = np.atleast_2d(np.asarray(measured_chi, dtype=float))
+    return circular_mean(measured - np.asarray(known_chi, dtype=float)[None, :], axis=0)
+
+
+def output_vector(ratios: ArrayLike, chi: ArrayLike, reference: ArrayLike | None = None
+                  ) -> ComplexArray:
+    """Unit-norm output vector from power ratios and adjacent relative phases.
+
+    The common phase is not measurable; it is taken from ``reference`` (the
+    expected output) by matching the phase of the largest output.
+    """
+    amplitude = np.sqrt(np.clip(np.asarray(ratios, dtype=float), 0.0, None))
+    chi = np.asarray(chi, dtype=float)
+    phase = np.concatenate([[0.0], -np.cumsum(chi)])
+    y = amplitude * np.exp(1j * phase)
+    if reference is not None:
+        ref = np.asarray(reference, dtype=complex)
+        k = int(np.argmax(np.abs(ref)))
+        y = y * np.exp(1j * (np.angle(ref[k]) - phase[k]))
+    return y
+
+
+@dataclass(frozen=True)
+class ProductResult:
+    """One measured matrix-vector product against ``U x``."""
+
+    applied: ComplexArray
+    expected: ComplexArray
+    measured: ComplexArray
+    measured_ratios: FloatArray
+    measured_chi: FloatArray
+    errors: MvmErrors
+
+    @property
+    def expected_ratios(self) -> FloatArray:
+        """Power ratios of ``U x``."""
+        return np.abs(self.expected) ** 2
+
+    @property
+    def expected_chi(self) -> FloatArray:
+        """Relative phases of ``U x``."""
+        return relative_phases(self.expected)
+
+
+def product_result(unitary: ArrayLike, applied: ArrayLike, ratios: ArrayLike,
+                   chi: ArrayLike) -> ProductResult:
+    """Compare measured ratios and calibrated phases with ``U x``."""
+    expected = expected_output(unitary, applied)
+    ratios = np.asarray(ratios, dtype=float)
+    chi = np.asarray(chi, dtype=float)
+    x = np.asarray(applied, dtype=complex)
+    return ProductResult(
+        applied=x / np.linalg.norm(x), expected=expected,
+        measured=output_vector(ratios, chi, expected), measured_ratios=ratios,
+        measured_chi=chi, errors=mvm_errors(expected, ratios[None, :], chi[None, :]))
+
+
+def combined_errors(results: list[ProductResult]) -> MvmErrors:
+    """Errors of a set of products pooled, for Eq. 5 bits over all of them."""
+    return MvmErrors(np.concatenate([r.errors.power_errors for r in results]),
+                     np.concatenate([r.errors.phase_errors for r in results]))
+
+
+def _solve_phase(pr_at: Callable[[float], float], measured: float, slope: int) -> float:
+    # PR(x) = 1/2 + a cos x + b sin x = 1/2 + R sin(x + c) for both sections.
+    a = pr_at(0.0) - 0.5
+    b = pr_at(np.pi / 2) - 0.5
+    radius = float(np.hypot(a, b))
+    if radius < 1e-12:
+        return 0.0
+    c = float(np.arctan2(a, b))
+    s = float(np.arcsin(np.clip((measured - 0.5) / radius, -1.0, 1.0)))
+    angle = s if slope > 0 else np.pi - s
+    return float(np.mod(angle - c, 2 * np.pi))
+
+
+def phases_from_prs(layout: MeshLayout, calibration_vector: ArrayLike,
+                    prs: Mapping[str, float], slopes: Mapping[str, int]) -> MeshPhases:
+    """Solve every section's phase from its measured PR and slope (ideal couplers).
+
+    Sites are solved in light order, each from the fields the calibration
+    vector brings it through the sites solved before it; output phases are
+    left at zero (the mesh's sections do not set them).
+    """
+    x = check_vector(calibration_vector, layout.n_modes, 'calibration vector')
+    x = x / np.linalg.norm(x)
+    n_sites = len(layout.sites)
+    theta = np.zeros(n_sites)
+    phi = np.zeros(n_sites)
+    fields = x.copy()
+    for group in layout.column_groups:
+        for index in group:
+            site = layout.sites[index]
+            name = site.name
+            a1, a2 = fields[site.row], fields[site.row + 1]
+            phi[index] = _solve_phase(
+                lambda p: float(section_response(a1, a2, 0.0, p).pr_b),
+                prs[f'{name}_phi'], slopes[f'{name}_phi'])
+            theta[index] = _solve_phase(
+                lambda t: float(section_response(a1, a2, t, phi[index]).pr_c),
+                prs[f'{name}_theta'], slopes[f'{name}_theta'])
+            out = section_response(a1, a2, theta[index], phi[index]).fields
+            fields[site.row], fields[site.row + 1] = complex(out.c1), complex(out.c2)
+    return MeshPhases(layout, theta, phi, np.zeros(layout.n_modes))
+
+
+def estimated_unitary(layout: MeshLayout, calibration_vector: ArrayLike,
+                      prs: Mapping[str, float], slopes: Mapping[str, int]) -> ComplexArray:
+    """Return the matrix the sections' measured PRs imply (no output screen)."""
+    return mesh_unitary(phases_from_prs(layout, calibration_vector, prs, slopes))
+
+
+def known_receiver_chi(phases: MeshPhases, vector: ArrayLike) -> FloatArray:
+    """Relative output phases before the screen for ``vector`` through ``phases``."""
+    fields = propagate(phases, check_vector(vector, phases.layout.n_modes))
+    return relative_phases(fields.before_screen)
