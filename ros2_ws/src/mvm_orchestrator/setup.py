@@ -34,6 +34,8 @@ setup(
     description='ROS 2 node programming the mesh and running matrix-vector products.',
     license='Apache-2.0',
     entry_points={
-        'console_scripts': [],
+        'console_scripts': [
+            'orchestrator = mvm_orchestrator.main:main',
+        ],
     },
 )

@@ -106,6 +106,20 @@ class ChipStructure:
         raise ValueError(f'no section {section_id!r} on this chip; sections are '
                          f'{", ".join(self.section_ids)}')
 
+    @property
+    def output_detectors(self) -> tuple[str, ...]:
+        """Detector measuring each output mode: the last C detector on its waveguide."""
+        last = [f'in_r{m}' for m in range(self.layout.n_modes)]
+        for site in self.layout.sites:
+            last[site.row], last[site.row + 1] = f'{site.name}_c1', f'{site.name}_c2'
+        return tuple(last)
+
+    @property
+    def receiver_ids(self) -> tuple[str, ...]:
+        """Coherent receivers, ``rx_r<m>`` between outputs m and m+1."""
+        return tuple(dict.fromkeys(d.rsplit('_', 1)[0] for d in self.detector_ids
+                                   if d.startswith('rx_r')))
+
     def detector_groups(self) -> dict[str, tuple[int, ...]]:
         """Detector indices by group, in detector order."""
         groups: dict[str, list[int]] = {}

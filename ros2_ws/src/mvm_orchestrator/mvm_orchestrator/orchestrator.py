@@ -1,0 +1,605 @@
+"""The orchestrator node: program a unitary, calibrate the receivers, run products.
+
+Interfaces (all under ``/orchestrator``):
+
+- action ``program`` (photonic_interfaces/action/ProgramMesh): validate the
+  matrix, plan every section's target and slope for a calibration vector
+  (the core's chooser on mesh chips, the paper's ``[1, 1]/sqrt(2)`` made by
+  the psi loop on the paper chip), lock, calibrate the coherent receivers,
+  estimate the fidelity from the sections' measured PRs. Feedback: sections
+  locked and the worst PR error. A new goal preempts the running one; cancel
+  holds every loop at its command in force.
+- service ``multiply`` (photonic_interfaces/srv/MatrixVectorProduct): hold
+  the loops, apply the input, settle, average the output detectors and the
+  receivers, compare with ``U x``. Past ``relock_period_s`` of chip time
+  since the last lock it first re-locks with the calibration vector.
+- service ``calibrate_receivers`` (std_srvs/Trigger): run the receivers'
+  calibration again on the programmed mesh.
+
+Receiver calibration (DESIGN.md, Supplement 1): on the paper chip the psi
+loop makes ``[1, 0]`` (PR(A) = 1, the extremum) and the theta loop locks
+PR(C) = 1/2, where ``chi_C`` can only be 0; the offset is the circular mean
+of the readings. A mesh chip's receivers sit behind the output phase
+screen, whose phases are unknown, so there the readings of the calibration
+vector itself are taken as ``chi`` of ``U x_cal``: later products' phases
+are then measured relative to it (output phases free).
+
+Every wait is an awaited future with a deadline; nothing blocks a callback.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+import time
+from typing import Any, Awaitable, Callable
+
+from lifecycle_msgs.msg import Transition
+from lifecycle_msgs.srv import ChangeState
+import numpy as np
+from photonic_interfaces.action import ProgramMesh
+from photonic_interfaces.srv import MatrixVectorProduct, SetInputVector, SetTarget
+from photonic_mesh.chip import make_structure
+from photonic_mesh.mesh import decompose, MeshPhases
+from photonic_mesh.metrics import fidelity, fidelity_free_output_phases
+from photonic_mesh.mvm import (estimated_unitary, generator_setting, generator_vector,
+                               known_receiver_chi, PAPER_CALIBRATION, power_ratios,
+                               product_result, ProductResult, receiver_offsets,
+                               relative_phases)
+from photonic_mesh.mzi import receiver_chi
+from photonic_mesh.programming import choose_calibration_vector, plan_targets, ProgrammingPlan
+from photonic_mesh.validation import check_unitary, check_vector
+from photonic_ros import names
+from photonic_ros.params import descriptor
+from rclpy.action import ActionServer, CancelResponse, GoalResponse
+from rclpy.callback_groups import ReentrantCallbackGroup
+from rclpy.executors import Executor
+from rclpy.node import Node
+from rclpy.task import Future
+from std_srvs.srv import SetBool, Trigger
+
+from .monitor import MeshMonitor, Reading
+
+PSI = 'gen_r0_psi'
+WAIT_SLICE_S = 0.2
+
+
+class OrchestratorError(Exception):
+    """A request that cannot be carried out; the message says why."""
+
+
+class _Stopped(Exception):
+    """The running goal was cancelled or preempted."""
+
+
+@dataclass
+class Programmed:
+    """What the mesh is programmed to (kept only after a successful lock)."""
+
+    unitary: np.ndarray
+    phases: MeshPhases
+    plan: ProgrammingPlan
+    receiver_offsets: np.ndarray
+    locked_sample: int
+
+
+def _parameter_table() -> list[tuple[str, Any, Any]]:
+    return [
+        ('chip', 'paper', descriptor(
+            "Chip kind, as the chip node's 'chip' parameter.", read_only=True,
+            constraints='paper or mesh')),
+        ('n_modes', 2, descriptor('Modes of the chip.', read_only=True, int_range=(2, 64))),
+        ('topology', 'clements', descriptor('Mesh topology of the chip.', read_only=True,
+                                            constraints='clements or reck')),
+        ('seed', 0, descriptor('Seed of the calibration-vector chooser.',
+                               int_range=(0, 2 ** 31 - 1))),
+        ('lock_timeout_s', 120.0, descriptor(
+            'Wall-clock limit for the mesh to lock (s); goals may ask for less.',
+            float_range=(0.1, 3600.0))),
+        ('service_timeout_s', 10.0, descriptor(
+            'Wall-clock limit for one service call of the graph (s).',
+            float_range=(0.1, 600.0))),
+        ('settle_samples', 20, descriptor(
+            'Samples waited after an input change before readings are averaged.',
+            int_range=(0, 100000))),
+        ('average_samples', 100, descriptor('Samples averaged per product reading.',
+                                            int_range=(1, 100000))),
+        ('calibration_samples', 200, descriptor(
+            'Samples averaged to calibrate the receivers.', int_range=(1, 100000))),
+        ('dark_samples', 16, descriptor(
+            'Laser-off samples the orchestrator needs for its dark currents; it turns '
+            'the laser off for them if the chip start did not give enough.',
+            int_range=(1, 100000))),
+        ('relock_period_s', 10.0, descriptor(
+            'Chip time (s) after which a product first re-locks with the calibration '
+            'vector; 0 never re-locks.', float_range=(0.0, 1e6))),
+    ]
+
+
+class Orchestrator(Node):
+    """Programs the mesh and runs matrix-vector products (see the module docstring)."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__('orchestrator', **kwargs)
+        for name, default, desc in _parameter_table():
+            self.declare_parameter(name, default, desc)
+        value = self.get_parameter
+        self.chip_kind = str(value('chip').value)
+        self.structure = make_structure(self.chip_kind, int(value('n_modes').value),
+                                        str(value('topology').value))
+        self.n_modes = self.structure.layout.n_modes
+        self.monitor = MeshMonitor(self.structure, context=self.context)
+        self._group = ReentrantCallbackGroup()
+        self._executor: Executor | None = None
+        sections = self.structure.section_ids
+        self._mesh_sections = tuple(s for s in sections if s != PSI)
+        self._set_target = {s: self.create_client(SetTarget, names.set_target(s),
+                                                  callback_group=self._group)
+                            for s in sections}
+        self._change_state = {s: self.create_client(
+            ChangeState, f'{names.section_node(s)}/change_state', callback_group=self._group)
+            for s in sections}
+        self._set_input = self.create_client(SetInputVector, names.SET_INPUT_VECTOR,
+                                             callback_group=self._group)
+        self._set_laser = self.create_client(SetBool, names.SET_LASER,
+                                             callback_group=self._group)
+        self.programmed: Programmed | None = None
+        self._targets: dict[str, tuple[float, int]] = {}
+        self._current_goal: Any = None
+        self._stop_requested: set[int] = set()
+        self._busy = ''
+        self._action = ActionServer(
+            self, ProgramMesh, '~/program', execute_callback=self._execute_program,
+            goal_callback=self._on_goal, cancel_callback=lambda _: CancelResponse.ACCEPT,
+            handle_accepted_callback=self._on_accepted, callback_group=self._group)
+        self.create_service(MatrixVectorProduct, '~/multiply', self._on_multiply,
+                            callback_group=self._group)
+        self.create_service(Trigger, '~/calibrate_receivers', self._on_calibrate,
+                            callback_group=self._group)
+        self.get_logger().info(
+            f'orchestrator for the {self.chip_kind} chip ({self.n_modes} modes, '
+            f'{len(sections)} sections): action {self.get_fully_qualified_name()}/program, '
+            f'services multiply and calibrate_receivers')
+
+    def attach(self, executor: Executor) -> None:
+        """Use ``executor`` (the one spinning this node) to resolve and wake futures."""
+        self._executor = executor
+        self.monitor.set_waker(executor.wake)
+
+    def _param(self, name: str) -> Any:
+        return self.get_parameter(name).value
+
+    # Waiting -------------------------------------------------------------
+    def _deadline_future(self, inner: Future, timeout_s: float, what: str) -> Future:
+        """Future of ``inner``'s result, or TimeoutError after ``timeout_s`` (wall clock)."""
+        outer = Future(executor=self._executor)
+        timers: list[Any] = []
+
+        def finish(result: Any = None, error: BaseException | None = None) -> None:
+            if outer.done():
+                return
+            for timer in timers:
+                timer.cancel()
+                self.destroy_timer(timer)
+            timers.clear()
+            if error is not None:
+                outer.set_exception(error)
+            else:
+                outer.set_result(result)
+
+        def on_inner(done: Future) -> None:
+            if done.cancelled():
+                finish(error=OrchestratorError(f'{what}: cancelled'))
+            elif done.exception() is not None:
+                finish(error=done.exception())
+            else:
+                finish(done.result())
+        timers.append(self.create_timer(timeout_s, lambda: finish(error=TimeoutError(
+            f'{what}: no answer within {timeout_s:g} s')), callback_group=self._group))
+        inner.add_done_callback(on_inner)
+        return outer
+
+    async def _until(self, predicate: Callable[[], bool], timeout_s: float, what: str,
+                     goal: Any = None, on_slice: Callable[[], None] | None = None) -> None:
+        """Wait until ``predicate`` holds, in slices that check cancel and preemption."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            self._check_goal(goal)
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                raise OrchestratorError(f'{what}: not within {timeout_s:g} s')
+            waiter = self.monitor.wait_for(predicate, self._executor)
+            try:
+                await self._deadline_future(waiter, min(WAIT_SLICE_S, remaining), what)
+                return
+            except TimeoutError:
+                waiter.cancel()
+                if on_slice is not None:
+                    on_slice()
+
+    async def _call(self, client: Any, request: Any, what: str) -> Any:
+        timeout = float(self._param('service_timeout_s'))
+        await self._until(client.service_is_ready, timeout,
+                          f'{what}: service {client.srv_name} not available')
+        return await self._deadline_future(client.call_async(request), timeout, what)
+
+    async def _gather(self, awaitables: list[Awaitable[Any]]) -> list[Any]:
+        return [await a for a in awaitables]
+
+    def _check_goal(self, goal: Any) -> None:
+        if goal is None:
+            return
+        if goal.is_cancel_requested:
+            raise _Stopped('cancelled')
+        if id(goal) in self._stop_requested:
+            raise _Stopped('preempted by a new goal')
+
+    # Graph operations ------------------------------------------------------
+    async def _set_targets(self, targets: dict[str, tuple[float, int]]) -> None:
+        futures = []
+        for section_id, (pr, slope) in targets.items():
+            futures.append(self._call(self._set_target[section_id],
+                                      SetTarget.Request(target_pr=float(pr), slope=int(slope)),
+                                      f'set_target of {section_id}'))
+        for section_id, response in zip(targets, await self._gather(futures)):
+            if not response.success:
+                raise OrchestratorError(f'{section_id} refused its target: {response.message}')
+        self._targets.update(targets)
+
+    async def _set_active(self, sections: tuple[str, ...], active: bool) -> None:
+        transition = Transition.TRANSITION_ACTIVATE if active else Transition.TRANSITION_DEACTIVATE
+        timeout = float(self._param('service_timeout_s'))
+        await self._until(lambda: all(s in self.monitor.states for s in sections), timeout,
+                          'waiting for every section to report its state')
+        todo = [s for s in sections if bool(self.monitor.states[s].active) != active]
+        futures = [self._call(self._change_state[s],
+                              ChangeState.Request(transition=Transition(id=transition)),
+                              f'{"activate" if active else "deactivate"} {s}') for s in todo]
+        for section_id, response in zip(todo, await self._gather(futures)):
+            if not response.success:
+                raise OrchestratorError(f'{section_id} did not '
+                                        f'{"activate" if active else "deactivate"}')
+        await self._until(lambda: all(bool(self.monitor.states[s].active) == active
+                                      for s in sections), timeout,
+                          'waiting for the sections to report the lifecycle change')
+
+    async def _set_input_vector(self, vector: np.ndarray) -> np.ndarray:
+        if self.structure.input_stage == 'generator':
+            pr, slope = generator_setting(vector)
+            await self._set_targets({PSI: (pr, slope)})
+            await self._wait_settled((PSI,), float(self._param('lock_timeout_s')),
+                                     'psi loop making the input')
+            return generator_vector(pr, slope)
+        request = SetInputVector.Request(real=[float(v) for v in np.real(vector)],
+                                         imag=[float(v) for v in np.imag(vector)])
+        response = await self._call(self._set_input, request, 'set_input_vector')
+        if not response.success:
+            raise OrchestratorError(f'the chip refused the input vector: {response.message}')
+        return np.array(response.applied_real) + 1j * np.array(response.applied_imag)
+
+    def _settled(self, sections: tuple[str, ...], after: int) -> bool:
+        states = self.monitor.states
+        for s in sections:
+            state = states.get(s)
+            if state is None or state.sample <= after:
+                return False
+            target = self._targets.get(s)
+            if target is not None and (abs(state.target_pr - target[0]) > 1e-12
+                                       or state.slope != target[1]):
+                return False
+            if not (state.locked or state.saturated):
+                return False
+        return True
+
+    async def _wait_settled(self, sections: tuple[str, ...], timeout_s: float, what: str,
+                            goal: Any = None, on_slice: Callable[[], None] | None = None
+                            ) -> int:
+        after = self.monitor.latest_sample
+        await self._until(lambda: self._settled(sections, after), timeout_s, what, goal,
+                          on_slice)
+        return self.monitor.latest_sample
+
+    async def _samples(self, count: int, laser_on: bool = True, goal: Any = None) -> Reading:
+        after = self.monitor.latest_sample
+        timeout = float(self._param('service_timeout_s')) + count * 0.1
+        collection = self.monitor.collect(count, after, self._executor, laser_on)
+        try:
+            return await self._deadline_future(collection, timeout,
+                                               f'collecting {count} samples')
+        finally:
+            collection.cancel()
+
+    async def _ensure_dark(self) -> None:
+        needed = int(self._param('dark_samples'))
+        if self.monitor.dark_count >= needed:
+            return
+        await self._call(self._set_laser, SetBool.Request(data=False), 'laser off')
+        try:
+            await self._samples(needed, laser_on=False)
+        finally:
+            await self._call(self._set_laser, SetBool.Request(data=True), 'laser on')
+        await self._samples(1, laser_on=True)
+
+    def _measure(self, reading: Reading) -> tuple[np.ndarray, np.ndarray]:
+        dark_out, dark_rx = self.monitor.dark()
+        ratios = power_ratios(reading.outputs_a - dark_out)
+        rx = reading.receivers_a - dark_rx
+        chi = receiver_chi(rx[0], rx[1], rx[2], rx[3]) if rx.shape[1] else np.zeros(0)
+        return ratios, np.asarray(chi, dtype=float)
+
+    # Planning ------------------------------------------------------------
+    def validate_goal(self, goal: Any) -> tuple[np.ndarray, str]:
+        """Check a programming goal; returns the matrix and topology or raises ValueError."""
+        n = int(goal.n_modes)
+        if n != self.n_modes:
+            raise ValueError(f'n_modes is {n}, the chip has {self.n_modes} modes '
+                             f'({self.chip_kind} chip)')
+        topology = goal.topology or self.structure.layout.topology
+        if topology not in ('clements', 'reck'):
+            raise ValueError(f'unknown topology {topology!r}: allowed are clements, reck')
+        if topology != self.structure.layout.topology:
+            raise ValueError(f'the chip is a {self.structure.layout.topology} mesh; it cannot '
+                             f'implement a {topology} decomposition')
+        real, imag = np.asarray(goal.unitary_real, float), np.asarray(goal.unitary_imag, float)
+        if real.size != n * n or imag.size != n * n:
+            raise ValueError(f'unitary_real and unitary_imag need {n * n} values each '
+                             f'(row-major {n} x {n}), got {real.size} and {imag.size}')
+        matrix = (real + 1j * imag).reshape(n, n)
+        return check_unitary(matrix, atol=1e-6, name='target matrix'), topology
+
+    def plan(self, unitary: np.ndarray, topology: str) -> tuple[MeshPhases, ProgrammingPlan]:
+        """Decompose and plan every section's target for the calibration vector."""
+        phases = decompose(unitary, topology)
+        if self.structure.input_stage == 'generator':
+            vector = generator_vector(*PAPER_CALIBRATION)
+        else:
+            rng = np.random.default_rng(int(self._param('seed')))
+            vector = choose_calibration_vector(phases, rng).vector
+        return phases, plan_targets(phases, vector)
+
+    def _input_targets(self, plan: ProgrammingPlan) -> dict[str, tuple[float, int]]:
+        targets = {t.section_id: (t.target_pr, t.slope) for t in plan.targets}
+        if self.structure.input_stage == 'generator':
+            targets[PSI] = PAPER_CALIBRATION
+        return targets
+
+    def _worst_error(self) -> float:
+        errors = [abs(self.monitor.states[s].measured_pr - self._targets[s][0])
+                  for s in self._targets if s in self.monitor.states]
+        return float(max(errors)) if errors else float('nan')
+
+    def _locked_count(self) -> int:
+        return sum(1 for s in self.structure.section_ids
+                   if s in self.monitor.states and self.monitor.states[s].locked)
+
+    async def _lock(self, plan: ProgrammingPlan, timeout_s: float, goal: Any = None,
+                    on_slice: Callable[[], None] | None = None) -> int:
+        """Apply the calibration vector and every target, activate, wait for the lock."""
+        sections = self.structure.section_ids
+        await self._set_active(sections, True)
+        if self.structure.input_stage == 'modulators':
+            await self._set_input_vector(plan.calibration_vector)
+        await self._set_targets(self._input_targets(plan))
+        return await self._wait_settled(sections, timeout_s, 'locking the mesh', goal,
+                                        on_slice)
+
+    async def _calibrate_receivers(self, phases: MeshPhases, plan: ProgrammingPlan,
+                                   unitary: np.ndarray) -> np.ndarray:
+        if not self.structure.receiver_ids:
+            return np.zeros(0)
+        samples = int(self._param('calibration_samples'))
+        settle = int(self._param('settle_samples'))
+        timeout = float(self._param('lock_timeout_s'))
+        if self.structure.input_stage == 'generator':
+            # Supplement 1: [1, 0] in, theta at PR(C) = 1/2 (theta = pi/2), chi_C = 0.
+            theta = 'mzi_c0_r0_theta'
+            await self._set_active(('mzi_c0_r0_phi',), False)
+            await self._set_targets({PSI: (1.0, 1), theta: (0.5, 1)})
+            await self._wait_settled((PSI, theta), timeout, 'Supplement 1 state')
+            await self._samples(settle)
+            reading = await self._samples(samples)
+            known_phases = MeshPhases(phases.layout, np.array([np.pi / 2]),
+                                      phases.phi.copy(), np.zeros(2))
+            known = known_receiver_chi(known_phases, [1.0, 0.0])
+            _, chi = self._measure(reading)
+            offsets = receiver_offsets(chi[None, :], known)
+            await self._lock(plan, timeout)
+            return offsets
+        await self._samples(settle)
+        reading = await self._samples(samples)
+        _, chi = self._measure(reading)
+        known = relative_phases(unitary @ plan.calibration_vector)
+        return receiver_offsets(chi[None, :], known)
+
+    def _estimate_fidelity(self, unitary: np.ndarray, plan: ProgrammingPlan
+                           ) -> tuple[float, float]:
+        prs = {s: self.monitor.pr_mean(s) for s in self._mesh_sections}
+        slopes = {t.section_id: t.slope for t in plan.targets}
+        estimate = estimated_unitary(self.structure.layout, plan.calibration_vector, prs,
+                                     slopes)
+        return fidelity(unitary, estimate), fidelity_free_output_phases(unitary, estimate)
+
+    # Action --------------------------------------------------------------
+    def _on_goal(self, goal: ProgramMesh.Goal) -> GoalResponse:
+        return GoalResponse.ACCEPT
+
+    def _on_accepted(self, goal_handle: Any) -> None:
+        if self._current_goal is not None:
+            self._stop_requested.add(id(self._current_goal))
+        goal_handle.execute()
+
+    async def _execute_program(self, goal_handle: Any) -> ProgramMesh.Result:
+        result = ProgramMesh.Result()
+        try:
+            unitary, topology = self.validate_goal(goal_handle.request)
+            phases, plan = self.plan(unitary, topology)
+        except ValueError as error:
+            goal_handle.abort()
+            result.message = f'bad goal: {error}'
+            self.get_logger().warning(result.message)
+            return result
+        previous = self._current_goal
+        while previous is not None and self._current_goal is previous:
+            await self._until(lambda: self._current_goal is not previous, 60.0,
+                              'waiting for the preempted goal to stop')
+        await self._until(lambda: not self._busy, 600.0, 'waiting for a running product')
+        self._current_goal = goal_handle
+        self._busy = 'programming'
+        timeout = float(goal_handle.request.timeout_s) or float(self._param('lock_timeout_s'))
+        feedback = ProgramMesh.Feedback(sections_total=len(self.structure.section_ids))
+
+        def publish_feedback() -> None:
+            feedback.sections_locked = self._locked_count()
+            feedback.worst_pr_error = self._worst_error()
+            feedback.sample = max(0, self.monitor.latest_sample)
+            goal_handle.publish_feedback(feedback)
+        try:
+            self.programmed = None
+            await self._ensure_dark()
+            start = self.monitor.latest_sample
+            locked = await self._lock(plan, timeout, goal_handle, publish_feedback)
+            publish_feedback()
+            samples_to_lock = max(0, locked - start)
+            estimate = self._estimate_fidelity(unitary, plan)
+            offsets = await self._calibrate_receivers(phases, plan, unitary)
+            locked = self.monitor.latest_sample
+            self.programmed = Programmed(unitary, phases, plan, offsets, locked)
+            goal_handle.succeed()
+            result.success = True
+            result.samples_to_lock = samples_to_lock
+            result.time_to_lock_s = samples_to_lock * self.monitor.sample_period_s
+            result.estimated_fidelity, result.estimated_fidelity_free_output_phases = estimate
+            result.receiver_ids = list(self.structure.receiver_ids)
+            result.receiver_offsets_rad = [float(v) for v in offsets]
+            result.message = (f'locked {len(self.structure.section_ids)} sections in '
+                              f'{samples_to_lock} samples; estimated fidelity '
+                              f'{estimate[0]:.6f} ({estimate[1]:.6f} with output phases free)')
+            self.get_logger().info(result.message)
+        except _Stopped as stop:
+            await self._hold_all()
+            if goal_handle.is_cancel_requested:
+                goal_handle.canceled()
+            else:
+                goal_handle.abort()
+            result.message = f'{stop}: every loop holds its command in force'
+            self.get_logger().info(result.message)
+        except (OrchestratorError, TimeoutError, ValueError) as error:
+            goal_handle.abort()
+            result.message = str(error)
+            self.get_logger().error(f'programming failed: {error}')
+        finally:
+            self._stop_requested.discard(id(goal_handle))
+            self._current_goal = None
+            self._busy = ''
+        result.calibration_real = [float(v) for v in np.real(plan.calibration_vector)]
+        result.calibration_imag = [float(v) for v in np.imag(plan.calibration_vector)]
+        result.min_observability = plan.min_observability
+        result.section_ids = [t.section_id for t in plan.targets]
+        result.target_prs = [t.target_pr for t in plan.targets]
+        result.slopes = [t.slope for t in plan.targets]
+        return result
+
+    async def _hold_all(self) -> None:
+        try:
+            await self._set_active(self.structure.section_ids, False)
+        except (OrchestratorError, TimeoutError) as error:
+            self.get_logger().error(f'could not hold every loop: {error}')
+
+    # Products ------------------------------------------------------------
+    def _check_vector(self, real: Any, imag: Any) -> np.ndarray:
+        real, imag = np.asarray(real, float), np.asarray(imag, float)
+        if real.size != imag.size:
+            raise ValueError(f'input_real has {real.size} values, input_imag {imag.size}')
+        vector = check_vector(real + 1j * imag, self.n_modes, 'input vector')
+        if self.structure.input_stage == 'generator':
+            generator_setting(vector)
+        return vector
+
+    async def multiply(self, vector: np.ndarray, average: int) -> ProductResult:
+        """Run one product on the programmed mesh (loops held, relock when due)."""
+        programmed = self.programmed
+        assert programmed is not None
+        period = float(self._param('relock_period_s'))
+        elapsed = (self.monitor.latest_sample - programmed.locked_sample) * \
+            self.monitor.sample_period_s
+        if period > 0 and elapsed >= period:
+            self.get_logger().info(f're-locking with the calibration vector after '
+                                   f'{elapsed:.3g} s of chip time')
+            programmed.locked_sample = await self._lock(programmed.plan,
+                                                        float(self._param('lock_timeout_s')))
+        await self._set_active(self._mesh_sections, False)
+        applied = await self._set_input_vector(vector)
+        await self._samples(max(1, int(self._param('settle_samples'))))
+        reading = await self._samples(average)
+        ratios, chi = self._measure(reading)
+        result = product_result(programmed.unitary, applied, ratios,
+                                chi - programmed.receiver_offsets)
+        self._last_reading = reading
+        return result
+
+    async def _on_multiply(self, request: MatrixVectorProduct.Request,
+                           response: MatrixVectorProduct.Response
+                           ) -> MatrixVectorProduct.Response:
+        try:
+            vector = self._check_vector(request.input_real, request.input_imag)
+            if self.programmed is None:
+                raise OrchestratorError('nothing is programmed: send a goal to '
+                                        f'{self.get_fully_qualified_name()}/program first')
+            if self._busy:
+                raise OrchestratorError(f'busy {self._busy}; try again when it is done')
+            self._busy = 'running a product'
+            try:
+                average = int(request.average_samples) or int(self._param('average_samples'))
+                result = await self.multiply(vector, average)
+            finally:
+                self._busy = ''
+        except (ValueError, OrchestratorError, TimeoutError) as error:
+            response.success = False
+            response.message = str(error)
+            self.get_logger().warning(f'product refused: {error}')
+            return response
+        reading = self._last_reading
+        response.success = True
+        _fill(response, result, reading)
+        return response
+
+    async def _on_calibrate(self, request: Trigger.Request, response: Trigger.Response
+                            ) -> Trigger.Response:
+        programmed = self.programmed
+        if programmed is None or self._busy:
+            response.success = False
+            response.message = ('nothing is programmed' if programmed is None
+                                else f'busy {self._busy}')
+            return response
+        self._busy = 'calibrating the receivers'
+        try:
+            await self._lock(programmed.plan, float(self._param('lock_timeout_s')))
+            programmed.receiver_offsets = await self._calibrate_receivers(
+                programmed.phases, programmed.plan, programmed.unitary)
+            programmed.locked_sample = self.monitor.latest_sample
+            response.success = True
+            response.message = 'receiver offsets (rad): ' + ', '.join(
+                f'{r} {v:+.6f}' for r, v in zip(self.structure.receiver_ids,
+                                                programmed.receiver_offsets))
+        except (OrchestratorError, TimeoutError, ValueError) as error:
+            response.success = False
+            response.message = str(error)
+        finally:
+            self._busy = ''
+        return response
+
+
+def _fill(response: MatrixVectorProduct.Response, result: ProductResult,
+          reading: Reading) -> None:
+    def split(values: np.ndarray) -> tuple[list[float], list[float]]:
+        return [float(v) for v in np.real(values)], [float(v) for v in np.imag(values)]
+    response.applied_real, response.applied_imag = split(result.applied)
+    response.expected_real, response.expected_imag = split(result.expected)
+    response.measured_real, response.measured_imag = split(result.measured)
+    response.measured_power_ratios = [float(v) for v in result.measured_ratios]
+    response.expected_power_ratios = [float(v) for v in result.expected_ratios]
+    response.measured_relative_phases = [float(v) for v in result.measured_chi]
+    response.expected_relative_phases = [float(v) for v in result.expected_chi]
+    response.power_errors = [float(v) for v in result.errors.power_errors]
+    response.phase_errors = [float(v) for v in result.errors.phase_errors]
+    response.first_sample = int(reading.first_sample)
+    response.last_sample = int(reading.last_sample)
