@@ -134,9 +134,8 @@ class MeshMonitor(Node):
         self._check_waiters()
 
     def _on_photocurrents(self, message: Photocurrents) -> None:
-        slots = {self._output_slot[d]: c for d, c in zip(message.detector_ids,
-                                                          message.currents_a)
-                 if d in self._output_slot}
+        pairs = zip(message.detector_ids, message.currents_a)
+        slots = {self._output_slot[d]: c for d, c in pairs if d in self._output_slot}
         self._merge(message.sample, message.laser_on, message.header.stamp, outputs=slots)
 
     def _on_receivers(self, message: ReceiverReadings) -> None:

@@ -18,6 +18,12 @@ Pure Python (no rclpy), so it is tested on its own. A config looks like::
       seed: 3
     discovery: auto            # auto | localhost | server
     discovery_port: 11811      # optional: fixed server port, so other tools can join
+    orchestrator:              # optional: start mvm_orchestrator too
+      parameters: {bag_dir: bags}   # its node parameters
+      target: paper_gate       # for `photonic mvm`: paper_gate, haar (seeded) or rows
+      seed: 4
+      inputs: paper            # paper (the nine vectors, paper chip) or random
+      n_inputs: 9
 
 ``program`` turns a target unitary into every section's target and slope and
 the chip's input (calibration) vector with the core's chooser, so a mesh can
@@ -40,11 +46,51 @@ CONTROLLER_MODES = ('hosted', 'processes')
 DISCOVERY_MODES = ('auto', 'localhost', 'server')
 # DESIGN.md: localhost discovery saw at most 32 processes per domain.
 LOCALHOST_PROCESS_LIMIT = 30
-_TOP_KEYS = {'chip', 'controllers', 'program', 'discovery', 'discovery_port'}
+_TOP_KEYS = {'chip', 'controllers', 'program', 'discovery', 'discovery_port', 'orchestrator'}
+_ORCHESTRATOR_KEYS = {'parameters', 'target', 'seed', 'inputs', 'n_inputs'}
+TARGETS = ('paper_gate', 'haar')
+INPUT_SETS = ('paper', 'random')
 
 
 class ConfigError(ValueError):
     """A config that cannot be started, with what was wrong and what is allowed."""
+
+
+@dataclass(frozen=True)
+class OrchestratorConfig:
+    """The orchestrator's node parameters and the experiment ``photonic mvm`` runs."""
+
+    parameters: dict[str, Any]
+    target: Any = 'paper_gate'
+    seed: int = 0
+    inputs: str = 'paper'
+    n_inputs: int = 9
+
+    def target_matrix(self, n_modes: int) -> np.ndarray:
+        """Return the matrix to program: the paper's gate, a seeded Haar unitary or given rows."""
+        if self.target == 'paper_gate':
+            if n_modes != 2:
+                raise ConfigError('orchestrator.target paper_gate is a 2 x 2 matrix; the chip '
+                                  f'has {n_modes} modes')
+            from photonic_mesh.mzi import mzi_transfer
+            return mzi_transfer(0.15 * np.pi, 1.8 * np.pi)
+        if self.target == 'haar':
+            from scipy.stats import unitary_group
+            return np.asarray(unitary_group.rvs(n_modes, random_state=self.seed))
+        return _unitary(self.target, n_modes, 'orchestrator.target')
+
+    def input_vectors(self, n_modes: int) -> list[np.ndarray]:
+        """Return the inputs of the products: the paper's nine vectors or seeded random ones."""
+        from photonic_mesh.mvm import generator_vector, PAPER_MVM_INPUTS
+        if self.inputs == 'paper':
+            if n_modes != 2:
+                raise ConfigError('orchestrator.inputs paper are 2-mode vectors; the chip has '
+                                  f'{n_modes} modes')
+            return [generator_vector(pr, slope) for pr, slope in PAPER_MVM_INPUTS]
+        rng = np.random.default_rng(self.seed)
+        vectors = rng.standard_normal((self.n_inputs, n_modes)) + \
+            1j * rng.standard_normal((self.n_inputs, n_modes))
+        return [v / np.linalg.norm(v) for v in vectors]
 
 
 @dataclass(frozen=True)
@@ -59,6 +105,7 @@ class GraphConfig:
     discovery: str = 'auto'
     discovery_port: int | None = None
     input_vector: tuple[complex, ...] | None = None
+    orchestrator: OrchestratorConfig | None = None
     source: str = '<dict>'
 
     @property
@@ -68,8 +115,9 @@ class GraphConfig:
 
     @property
     def n_processes(self) -> int:
-        """Processes ``up`` starts: the chip plus the controllers."""
-        return 1 + (1 if self.controller_mode == 'hosted' else len(self.sections))
+        """Processes ``up`` starts: the chip, the controllers, the orchestrator."""
+        return (1 + (1 if self.controller_mode == 'hosted' else len(self.sections))
+                + (self.orchestrator is not None))
 
     def use_discovery_server(self) -> bool:
         """Whether the graph needs the Fast DDS discovery server (past 30 processes)."""
@@ -103,7 +151,18 @@ class GraphConfig:
         doc: dict[str, Any] = {'/chip': {'ros__parameters': self.chip_parameters()}}
         for section_id in self.sections:
             doc[f'/mesh/{section_id}'] = {'ros__parameters': self.section_parameters(section_id)}
+        if self.orchestrator is not None:
+            doc['/orchestrator'] = {'ros__parameters': self.orchestrator_parameters()}
         return doc
+
+    def orchestrator_parameters(self) -> dict[str, Any]:
+        """Every parameter of the orchestrator node (chip, size and topology from the chip)."""
+        layout = self.structure.layout
+        params = {'chip': self.chip.get('chip', 'paper'), 'n_modes': int(layout.n_modes),
+                  'topology': layout.topology}
+        if self.orchestrator is not None:
+            params.update(self.orchestrator.parameters)
+        return params
 
 
 def _mapping(value: Any, where: str) -> dict[str, Any]:
@@ -114,15 +173,15 @@ def _mapping(value: Any, where: str) -> dict[str, Any]:
     return dict(value)
 
 
-def _unitary(spec: Any, n_modes: int) -> np.ndarray:
+def _unitary(spec: Any, n_modes: int, where: str = 'program.unitary') -> np.ndarray:
     try:
         matrix = np.array([[complex(*entry) if isinstance(entry, (list, tuple)) else
                             complex(entry) for entry in row] for row in spec])
     except (TypeError, ValueError) as error:
-        raise ConfigError('program.unitary must be "haar" or a list of rows whose entries '
+        raise ConfigError(f'{where} must be "haar" or a list of rows whose entries '
                           f'are numbers or [re, im] pairs: {error}') from None
     if matrix.shape != (n_modes, n_modes):
-        raise ConfigError(f'program.unitary is {matrix.shape}, the chip has {n_modes} modes')
+        raise ConfigError(f'{where} is {matrix.shape}, the chip has {n_modes} modes')
     return matrix
 
 
@@ -164,9 +223,41 @@ def parse_config(document: Any, source: str = '<dict>') -> GraphConfig:
     input_vector = None
     if doc.get('program') is not None:
         input_vector = _program(_mapping(doc['program'], 'program'), structure, sections, source)
+    orchestrator = None
+    if 'orchestrator' in doc:
+        orchestrator = _orchestrator(_mapping(doc['orchestrator'], 'orchestrator'), structure,
+                                     source)
     return GraphConfig(chip=chip, controller_mode=mode, common=common, sections=sections,
                        structure=structure, discovery=discovery, discovery_port=port,
-                       input_vector=input_vector, source=source)
+                       input_vector=input_vector, orchestrator=orchestrator, source=source)
+
+
+def _orchestrator(spec: dict[str, Any], structure: ChipStructure, source: str
+                  ) -> OrchestratorConfig:
+    unknown = sorted(set(spec) - _ORCHESTRATOR_KEYS)
+    if unknown:
+        raise ConfigError(f'{source}: unknown orchestrator keys {unknown}; allowed: '
+                          f'{sorted(_ORCHESTRATOR_KEYS)}')
+    target = spec.get('target', 'paper_gate')
+    if isinstance(target, str) and target not in TARGETS:
+        raise ConfigError(f'{source}: orchestrator.target {target!r}: allowed are '
+                          f'{", ".join(TARGETS)} or a list of rows')
+    inputs = spec.get('inputs', 'paper')
+    if inputs not in INPUT_SETS:
+        raise ConfigError(f'{source}: orchestrator.inputs {inputs!r}: allowed are '
+                          f'{", ".join(INPUT_SETS)}')
+    n_inputs = spec.get('n_inputs', 9)
+    seed = spec.get('seed', 0)
+    for name, value in (('n_inputs', n_inputs), ('seed', seed)):
+        if not isinstance(value, int) or value < (1 if name == 'n_inputs' else 0):
+            raise ConfigError(f'{source}: orchestrator.{name} {value!r}: give a '
+                              f'{"positive" if name == "n_inputs" else "non-negative"} integer')
+    config = OrchestratorConfig(_mapping(spec.get('parameters'), 'orchestrator.parameters'),
+                                target, seed, inputs, n_inputs)
+    n_modes = structure.layout.n_modes
+    config.target_matrix(n_modes)
+    config.input_vectors(n_modes)
+    return config
 
 
 def _program(program: dict[str, Any], structure: ChipStructure,

@@ -3,7 +3,9 @@
 ``photonic up CONFIG`` starts the whole graph from one YAML config (the chip
 node and every section controller, hosted in one process or one process per
 section, with the Fast DDS discovery server past 30 processes) and stops it
-cleanly on Ctrl-C or SIGTERM. ``ros2 launch`` is not on the wheel route; on a
+cleanly on Ctrl-C or SIGTERM. ``photonic mvm CONFIG`` does the same with the
+orchestrator, programs the config's target, runs its matrix-vector products
+and prints the table (``make demo``). ``ros2 launch`` is not on the wheel route; on a
 full install the same config can be started with the launch file.
 """
 
@@ -39,6 +41,9 @@ def graph_commands(config: GraphConfig, params_file: Path) -> list[tuple[str, li
         for section_id in config.sections:
             commands.append((section_id, [executable, *ros_args, '-r', f'__node:={section_id}',
                                           '-r', '__ns:=/mesh']))
+    if config.orchestrator is not None:
+        commands.append(('orchestrator', [str(find_executable('mvm_orchestrator', 'orchestrator')),
+                                          *ros_args]))
     return commands
 
 
@@ -53,11 +58,14 @@ def _stop_on_signals() -> dict[str, bool]:
 
 
 def up(args: argparse.Namespace) -> int:
-    """Run ``photonic up``; returns the exit code."""
+    """Run ``photonic up`` (or ``photonic mvm``); returns the exit code."""
+    mvm = args.command == 'mvm'
     try:
         config = load_config(args.config)
+        if mvm and config.orchestrator is None:
+            raise ConfigError(f'{args.config}: photonic mvm needs an orchestrator: section')
     except ConfigError as error:
-        print(f'photonic up: error: {error}', file=sys.stderr)
+        print(f'photonic {args.command}: error: {error}', file=sys.stderr)
         return 2
     flag = _stop_on_signals()
     workdir = Path(tempfile.mkdtemp(prefix='photonic_up_'))
@@ -66,6 +74,7 @@ def up(args: argparse.Namespace) -> int:
     log_dir = Path(args.log_dir) if args.log_dir else None
     supervisor = Supervisor(dict(os.environ), log_dir)
     monitor = None
+    experiment = None
     code = 0
     try:
         if config.use_discovery_server():
@@ -83,7 +92,12 @@ def up(args: argparse.Namespace) -> int:
         print(f'photonic up: {len(commands)} processes from {config.source} '
               f'({len(config.sections)} sections, controllers {config.controller_mode})',
               flush=True)
-        if args.until_locked is not None:
+        if mvm:
+            from .experiment import Experiment
+            report = Path(args.report) if args.report else None
+            experiment = Experiment(config, report, args.timeout)
+            experiment.start()
+        elif args.until_locked is not None:
             monitor = _Monitor(config)
         start = time.monotonic()
         while not flag['stop']:
@@ -97,7 +111,14 @@ def up(args: argparse.Namespace) -> int:
             elapsed = time.monotonic() - start
             if args.duration is not None and elapsed >= args.duration:
                 break
-            if monitor is not None:
+            if experiment is not None:
+                experiment.thread.join(timeout=0.1)
+                if experiment.code is not None:
+                    if experiment.code:
+                        print(f'photonic mvm: error: {experiment.error}', file=sys.stderr)
+                    code = experiment.code
+                    break
+            elif monitor is not None:
                 monitor.spin(0.1)
                 if monitor.node.all_locked():
                     monitor.print(f'locked after {elapsed:.1f} s')
@@ -109,6 +130,9 @@ def up(args: argparse.Namespace) -> int:
             else:
                 time.sleep(0.1)
     finally:
+        if experiment is not None:
+            experiment.stop.set()
+            experiment.thread.join(timeout=10.0)
         if monitor is not None:
             monitor.close()
         results = supervisor.stop()
@@ -167,6 +191,15 @@ def build_parser() -> argparse.ArgumentParser:
                                 '(exit 1 if not within TIMEOUT_S)')
     up_parser.add_argument('--log-dir', help='write the output of each process to DIR/<name>.log')
     up_parser.set_defaults(run=up)
+    mvm_parser = commands.add_parser(
+        'mvm', help="start the graph with the orchestrator, program the config's target, "
+        'run its matrix-vector products, print the table, stop')
+    mvm_parser.add_argument('config', help='graph config with an orchestrator: section')
+    mvm_parser.add_argument('--report', help='write the results as JSON to this file')
+    mvm_parser.add_argument('--timeout', type=float, default=300.0,
+                            help='limit for programming and for each product (s)')
+    mvm_parser.add_argument('--log-dir', help='write the output of each process to DIR/<name>.log')
+    mvm_parser.set_defaults(run=up, duration=None, until_locked=None)
     return parser
 
 

@@ -1,0 +1,24 @@
+# A seeded 4 x 4 Haar unitary programmed through the orchestrator on a 4 x 4
+# Clements chip with the paper noise profile, then random input vectors.
+# Relative output phases are measured against the calibration vector's (the
+# output phase screen is not closed-loop yet: see README).
+#   photonic mvm ros2_ws/src/photonic_cli/config/mesh4_mvm.yaml
+chip:
+  chip: mesh
+  n_modes: 4
+  topology: clements
+  seed: 2
+  noise_profile: paper
+  clock_mode: lockstep
+controllers:
+  mode: hosted
+  parameters:
+    law: sine
+    lock_average: 10
+orchestrator:
+  target: haar
+  seed: 4
+  inputs: random
+  n_inputs: 8
+  parameters:
+    run_name: mesh4_mvm

@@ -1,0 +1,200 @@
+"""``photonic mvm``: program a target through the orchestrator and run products.
+
+A client of the graph ``photonic up`` started: it sends the ProgramMesh goal
+(printing feedback), calls ``/orchestrator/multiply`` for every input of the
+config's experiment, prints the table with Eq. 5 bits beside the paper's
+(7.01 bits power, 8.04 bits = 23.9 mrad phase) and writes a JSON report.
+"""
+
+from __future__ import annotations
+
+import json
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from photonic_mesh.metrics import MvmErrors
+
+from .graph_config import GraphConfig
+
+PAPER_POWER_BITS = 7.01
+PAPER_PHASE_BITS = 8.04
+
+
+class ExperimentError(Exception):
+    """The experiment could not be completed; the message says where."""
+
+
+def _wait(executor: Any, future: Any, timeout_s: float, what: str,
+          stop: threading.Event) -> Any:
+    deadline = time.monotonic() + timeout_s
+    while not future.done():
+        if stop.is_set():
+            raise ExperimentError(f'stopped while {what}')
+        if time.monotonic() > deadline:
+            raise ExperimentError(f'{what}: nothing within {timeout_s:g} s')
+        executor.spin_once(timeout_sec=0.1)
+    return future.result()
+
+
+def summary(products: list[dict[str, Any]], skip_first: bool = False) -> dict[str, float]:
+    """Eq. 5 bits and RMS errors over products (optionally without the calibration vector)."""
+    chosen = products[1:] if skip_first else products
+    errors = MvmErrors(np.concatenate([p['power_errors'] for p in chosen]),
+                       np.concatenate([p['phase_errors'] for p in chosen]))
+    return {'power_bits': errors.power_bits, 'phase_bits': errors.phase_bits,
+            'power_rmse': errors.power_rmse, 'phase_rmse_rad': errors.phase_rmse,
+            'phase_mean_abs_rad': float(np.mean(np.abs(errors.phase_errors))),
+            'products': len(chosen)}
+
+
+class Experiment:
+    """Runs on its own rclpy context in a thread beside the supervised graph."""
+
+    def __init__(self, config: GraphConfig, report: Path | None, timeout_s: float) -> None:
+        assert config.orchestrator is not None
+        self.config = config
+        self.report = report
+        self.timeout_s = timeout_s
+        self.stop = threading.Event()
+        self.code: int | None = None
+        self.error = ''
+        self.results: dict[str, Any] = {}
+        self.thread = threading.Thread(target=self._run, name='photonic_mvm', daemon=True)
+
+    def start(self) -> None:
+        """Start the experiment thread."""
+        self.thread.start()
+
+    def _run(self) -> None:
+        try:
+            self.results = self.run()
+            self.code = 0
+        except ExperimentError as error:
+            self.error = str(error)
+            self.code = 1
+
+    def run(self) -> dict[str, Any]:
+        """Program, multiply, print and report; raises ExperimentError."""
+        import rclpy
+        from rclpy.action import ActionClient
+        from photonic_interfaces.action import ProgramMesh
+        from photonic_interfaces.srv import MatrixVectorProduct
+        from photonic_ros.runner import make_executor
+        from rich.console import Console
+
+        console = Console()
+        if not console.is_terminal:
+            console = Console(width=160)  # logs and pipes: one line per product
+        orchestrator = self.config.orchestrator
+        assert orchestrator is not None
+        n = self.config.structure.layout.n_modes
+        target = orchestrator.target_matrix(n)
+        inputs = orchestrator.input_vectors(n)
+        context = rclpy.Context()
+        rclpy.init(context=context, signal_handler_options=rclpy.SignalHandlerOptions.NO)
+        node = rclpy.create_node('photonic_mvm', context=context)
+        executor = make_executor('single', context)
+        executor.add_node(node)
+        try:
+            action = ActionClient(node, ProgramMesh, '/orchestrator/program')
+            deadline = time.monotonic() + 30.0
+            while not action.server_is_ready():
+                if time.monotonic() > deadline or self.stop.is_set():
+                    raise ExperimentError("the orchestrator's program action did not appear "
+                                          'within 30 s')
+                executor.spin_once(timeout_sec=0.1)
+            goal = ProgramMesh.Goal(n_modes=n, unitary_real=target.real.ravel().tolist(),
+                                    unitary_imag=target.imag.ravel().tolist())
+            last = [0.0]
+
+            def on_feedback(message: Any) -> None:
+                fb = message.feedback
+                if time.monotonic() - last[0] > 1.0:
+                    last[0] = time.monotonic()
+                    console.print(f'  programming: {fb.sections_locked}/{fb.sections_total} '
+                                  f'sections locked, worst PR error {fb.worst_pr_error:.2e}, '
+                                  f'sample {fb.sample}')
+            handle = _wait(executor, action.send_goal_async(goal, feedback_callback=on_feedback),
+                           10.0, 'sending the goal', self.stop)
+            outcome = _wait(executor, handle.get_result_async(), self.timeout_s, 'programming',
+                            self.stop)
+            program = outcome.result
+            console.print(f'program: {program.message}')
+            if not program.success:
+                raise ExperimentError(f'programming failed: {program.message}')
+            client = node.create_client(MatrixVectorProduct, '/orchestrator/multiply')
+            products = []
+            for x in inputs:
+                request = MatrixVectorProduct.Request(input_real=x.real.tolist(),
+                                                      input_imag=x.imag.tolist())
+                response = _wait(executor, client.call_async(request), self.timeout_s,
+                                 'a matrix-vector product', self.stop)
+                if not response.success:
+                    raise ExperimentError(f'product refused: {response.message}')
+                products.append(_product_dict(response))
+            results = self._report(program, products, console)
+        finally:
+            executor.shutdown()
+            node.destroy_node()
+            rclpy.try_shutdown(context=context)
+        return results
+
+    def _report(self, program: Any, products: list[dict[str, Any]], console: Any
+                ) -> dict[str, Any]:
+        from rich.table import Table
+        table = Table(title="matrix-vector products (measured by the chip's detectors and "
+                      'calibrated receivers)')
+        for column in ('input |x|^2', 'input phase', 'PR out (U x)', 'PR out measured',
+                       'PR error', 'chi (U x) rad', 'chi measured rad', 'chi error mrad'):
+            table.add_column(column, justify='right')
+        for p in products:
+            x = np.array(p['applied_real']) + 1j * np.array(p['applied_imag'])
+            table.add_row(
+                ' '.join(f'{v:.3f}' for v in np.abs(x) ** 2),
+                ' '.join(f'{v:+.3f}' for v in np.angle(x) - np.angle(x[0])),
+                ' '.join(f'{v:.4f}' for v in p['expected_power_ratios']),
+                ' '.join(f'{v:.4f}' for v in p['measured_power_ratios']),
+                ' '.join(f'{v:+.4f}' for v in p['power_errors']),
+                ' '.join(f'{v:+.4f}' for v in p['expected_relative_phases']),
+                ' '.join(f'{v:+.4f}' for v in p['measured_relative_phases']),
+                ' '.join(f'{1e3 * v:+.1f}' for v in p['phase_errors']))
+        console.print(table)
+        paper_chip = self.config.structure.input_stage == 'generator'
+        figures = summary(products, skip_first=not paper_chip)
+        where = ('all nine vectors, as the paper' if paper_chip else
+                 'every product after the calibration vector, whose readings set the '
+                 "receivers' reference on a mesh chip")
+        console.print(
+            f'power: {figures["power_bits"]:.2f} bits (paper {PAPER_POWER_BITS}), RMSE '
+            f'{figures["power_rmse"]:.4f}; phase: {figures["phase_bits"]:.2f} bits '
+            f'(paper {PAPER_PHASE_BITS}), mean |error| '
+            f'{1e3 * figures["phase_mean_abs_rad"]:.1f} mrad (paper 23.9), RMSE '
+            f'{1e3 * figures["phase_rmse_rad"]:.1f} mrad; over {where}')
+        results = {
+            'config': self.config.source,
+            'program': {'message': program.message, 'samples_to_lock': program.samples_to_lock,
+                        'time_to_lock_s': program.time_to_lock_s,
+                        'min_observability': program.min_observability,
+                        'estimated_fidelity': program.estimated_fidelity,
+                        'estimated_fidelity_free_output_phases':
+                            program.estimated_fidelity_free_output_phases,
+                        'receiver_offsets_rad': list(program.receiver_offsets_rad)},
+            'products': products, 'summary': figures,
+            'paper': {'power_bits': PAPER_POWER_BITS, 'phase_bits': PAPER_PHASE_BITS}}
+        if self.report is not None:
+            self.report.parent.mkdir(parents=True, exist_ok=True)
+            self.report.write_text(json.dumps(results, indent=2))
+            console.print(f'report: {self.report}')
+        return results
+
+
+def _product_dict(response: Any) -> dict[str, Any]:
+    fields = ('applied_real', 'applied_imag', 'expected_real', 'expected_imag',
+              'measured_power_ratios', 'expected_power_ratios', 'measured_relative_phases',
+              'expected_relative_phases', 'power_errors', 'phase_errors')
+    result: dict[str, Any] = {f: [float(v) for v in getattr(response, f)] for f in fields}
+    result['samples'] = [int(response.first_sample), int(response.last_sample)]
+    return result

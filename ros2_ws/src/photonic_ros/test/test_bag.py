@@ -1,0 +1,463 @@
+"""Bags written by photonic_ros.bag, checked with readers the project did not write.
+
+rosbags (``AnyReader``, which registers our custom types from the schema
+texts in the bag) and mcap-ros2-support (``read_ros2_messages``) decode what
+BagWriter and the Recorder wrote; a SIGKILLed writer's bag is recovered and
+read the same way (STYLE.md 14).
+"""
+
+import array
+import os
+from pathlib import Path
+import re
+import select
+import signal
+import subprocess
+import sys
+import time
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from mcap.reader import make_reader
+from mcap_ros2.reader import read_ros2_messages
+import numpy as np
+import pytest
+from rclpy.duration import Duration, Infinite
+from rclpy.node import Node
+from rclpy.qos import (DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile,
+                       ReliabilityPolicy)
+from rosbags.highlevel import AnyReader
+from rosgraph_msgs.msg import Clock
+from std_msgs.msg import String
+import yaml
+
+from photonic_interfaces.msg import HeaterCommand, Photocurrents
+from photonic_ros import qos
+from photonic_ros.bag import (BagError, BagWriter, qos_yaml, read_counts, recover, Recorder,
+                              schema_text, SCHEMA_SEPARATOR)
+from photonic_ros.runner import make_executor
+
+PHOTOCURRENTS = 'photonic_interfaces/msg/Photocurrents'
+DETECTORS = ['mzi_c0_r0_b2', 'mzi_c0_r0_c1', 'mzi_c0_r0_c2']
+
+
+def photocurrents(sample, detectors=DETECTORS):
+    message = Photocurrents(sample=sample, laser_on=bool(detectors),
+                            detector_ids=list(detectors),
+                            currents_a=[1e-9 * (sample + k) for k in range(len(detectors))])
+    message.header.stamp.sec, message.header.stamp.nanosec = sample // 10, 7 + sample
+    message.header.frame_id = 'chip'
+    return message
+
+
+def heater_command(sample):
+    message = HeaterCommand(sample=sample, section_id='mzi_c0_r0_theta',
+                            heater_id='mzi_c0_r0_theta', voltage_v=1.5 + sample,
+                            power_w=4.5e-3, active=sample % 2 == 0)
+    message.header.stamp.sec = sample
+    return message
+
+
+def diagnostics(with_status):
+    status = [DiagnosticStatus(level=DiagnosticStatus.WARN, name='chip', message='drift',
+                               hardware_id='sim',
+                               values=[KeyValue(key='k', value='v'), KeyValue()])]
+    return DiagnosticArray(status=status if with_status else [])
+
+
+def assert_same(original, decoded, path='message'):
+    """Compare a decoded message with the rclpy original field by field."""
+    if hasattr(original, 'get_fields_and_field_types'):
+        for name in original.get_fields_and_field_types():
+            assert_same(getattr(original, name), getattr(decoded, name), f'{path}.{name}')
+    elif isinstance(original, bytes):  # an octet: readers give its integer value
+        assert decoded in (original, original[0]), path
+    elif isinstance(original, (list, tuple, array.array, np.ndarray)):
+        decoded = list(decoded)
+        assert len(decoded) == len(original), path
+        for index, (want, got) in enumerate(zip(original, decoded)):
+            assert_same(want, got, f'{path}[{index}]')
+    else:
+        assert decoded == original, f'{path}: {decoded!r} != {original!r}'
+
+
+def rosbags_messages(directory):
+    """Read (topic, log time, message) and per-topic counts with rosbags."""
+    with AnyReader([Path(directory)]) as reader:
+        counts = {conn.topic: conn.msgcount for conn in reader.connections}
+        messages = [(conn.topic, timestamp, reader.deserialize(raw, conn.msgtype))
+                    for conn, timestamp, raw in reader.messages()]
+    return messages, counts
+
+
+def mcap_messages(directory):
+    """Read (topic, log time, publish time, message) with mcap_ros2."""
+    (path,) = Path(directory).glob('*.mcap')
+    return [(m.channel.topic, m.log_time_ns, m.publish_time_ns, m.ros_msg)
+            for m in read_ros2_messages(str(path))]
+
+
+def load_metadata(directory):
+    text = (Path(directory) / 'metadata.yaml').read_text()
+    return yaml.safe_load(text)['rosbag2_bagfile_information'], text
+
+
+def topic_counts(metadata):
+    return {entry['topic_metadata']['name']: entry['message_count']
+            for entry in metadata['topics_with_message_count']}
+
+
+# --- helpers -------------------------------------------------------------------------
+
+def test_schema_text_is_the_msg_text_then_each_dependency_once():
+    text = schema_text('diagnostic_msgs/msg/DiagnosticArray')
+    blocks = text.split(f'\n{SCHEMA_SEPARATOR}\n')
+    assert blocks[0].startswith('# This message is used to send diagnostic information')
+    names = [block.split('\n', 1)[0] for block in blocks[1:]]
+    assert names == ['MSG: diagnostic_msgs/DiagnosticStatus', 'MSG: diagnostic_msgs/KeyValue',
+                     'MSG: std_msgs/Header', 'MSG: builtin_interfaces/Time']
+    separators = [line for line in text.splitlines() if set(line) == {'='}]
+    assert separators == [SCHEMA_SEPARATOR] * 4 and len(SCHEMA_SEPARATOR) == 80
+    # A .msg without dependencies is its file as it is.
+    assert 'MSG:' not in schema_text('std_msgs/msg/String')
+    assert schema_text('photonic_interfaces/Photocurrents').count('MSG: ') == 2
+
+
+def test_qos_yaml_renders_rosbag2_jazzy_offered_profiles():
+    assert qos_yaml(qos.LATCHED) == '\n'.join([
+        '- history: keep_last', '  depth: 1', '  reliability: reliable',
+        '  durability: transient_local', '  deadline:', '    sec: 0', '    nsec: 0',
+        '  lifespan:', '    sec: 0', '    nsec: 0', '  liveliness: system_default',
+        '  liveliness_lease_duration:', '    sec: 0', '    nsec: 0',
+        '  avoid_ros_namespace_conventions: false'])
+    # What Fast DDS reports for a publisher: history unknown, infinite durations.
+    offered = QoSProfile(history=HistoryPolicy.UNKNOWN, depth=0,
+                         reliability=ReliabilityPolicy.BEST_EFFORT, deadline=Infinite,
+                         lifespan=Duration(seconds=1, nanoseconds=5),
+                         liveliness=LivelinessPolicy.AUTOMATIC,
+                         liveliness_lease_duration=Infinite)
+    entry = yaml.safe_load(qos_yaml([offered, qos.LOCKSTEP]))
+    assert entry[0] == {
+        'history': 'unknown', 'depth': 0, 'reliability': 'best_effort',
+        'durability': 'volatile', 'deadline': {'sec': 9223372036, 'nsec': 854775807},
+        'lifespan': {'sec': 1, 'nsec': 5}, 'liveliness': 'automatic',
+        'liveliness_lease_duration': {'sec': 9223372036, 'nsec': 854775807},
+        'avoid_ros_namespace_conventions': False}
+    assert entry[1]['depth'] == 100
+    assert qos_yaml(qos_yaml(offered)) == qos_yaml(offered)
+    assert qos_yaml(None) == '[]'
+
+
+# --- (a) BagWriter, read back by rosbags and mcap_ros2 ---------------------------------
+
+def test_written_bag_reads_back_the_same_with_rosbags_and_mcap_ros2(tmp_path):
+    written = {
+        '/chip/mzi_c0_r0/photocurrents': (PHOTOCURRENTS, qos.LOCKSTEP, [
+            photocurrents(0), photocurrents(1, detectors=[]), photocurrents(2)]),
+        '/mesh/mzi_c0_r0_theta/heater_command': (
+            'photonic_interfaces/msg/HeaterCommand', qos.LOCKSTEP,
+            [heater_command(0), heater_command(1)]),
+        '/orchestrator/note': ('std_msgs/msg/String', qos.LATCHED,
+                               [String(data='phase 0.15 π, "quoted"'), String()]),
+        '/clock': ('rosgraph_msgs/msg/Clock', qos.LOCKSTEP,
+                   [Clock(), Clock(clock=Clock().clock.__class__(sec=-2, nanosec=3))]),
+        '/diagnostics': ('diagnostic_msgs/msg/DiagnosticArray', qos.TELEMETRY,
+                         [diagnostics(False), diagnostics(True)]),
+        '/unused': ('std_msgs/msg/String', qos.TELEMETRY, []),
+    }
+    directory = tmp_path / 'run'
+    times = {}
+    log_time = 1_700_000_000_000_000_000
+    with BagWriter(directory, chunk_size=256) as writer:
+        for topic, (type_name, profile, _) in written.items():
+            writer.add_topic(topic, type_name, profile)
+        # Interleave the topics, as a recording does.
+        for index in range(3):
+            for topic, (_, _, messages) in written.items():
+                if index < len(messages):
+                    log_time += 1000
+                    times[topic, index] = (log_time, log_time - 7)
+                    writer.write(topic, messages[index], log_time, log_time - 7)
+    expected_counts = {topic: len(messages) for topic, (_, _, messages) in written.items()}
+
+    metadata, text = load_metadata(directory)
+    assert metadata['version'] == 9 and metadata['storage_identifier'] == 'mcap'
+    assert metadata['ros_distro'] == 'jazzy'
+    assert metadata['relative_file_paths'] == ['run_0.mcap']
+    assert topic_counts(metadata) == expected_counts == read_counts(directory)
+    assert metadata['message_count'] == sum(expected_counts.values())
+    assert metadata['files'][0]['message_count'] == metadata['message_count']
+    first, last = min(times.values())[0], max(times.values())[0]
+    assert metadata['starting_time']['nanoseconds_since_epoch'] == first
+    assert metadata['duration']['nanoseconds'] == last - first
+
+    # The MCAP side: ros2 profile, schemas, and the same QoS text as metadata.yaml.
+    with open(directory / 'run_0.mcap', 'rb') as stream:
+        reader = make_reader(stream)
+        assert reader.get_header().profile == 'ros2'
+        summary = reader.get_summary()
+    channels = {channel.topic: channel for channel in summary.channels.values()}
+    assert set(channels) == set(written)
+    for entry in metadata['topics_with_message_count']:
+        topic_metadata = entry['topic_metadata']
+        channel = channels[topic_metadata['name']]
+        type_name, profile, _ = written[channel.topic]
+        schema = summary.schemas[channel.schema_id]
+        assert (schema.name, schema.encoding) == (type_name, 'ros2msg')
+        assert schema.data.decode() == schema_text(type_name)
+        assert channel.message_encoding == 'cdr' == topic_metadata['serialization_format']
+        offered = channel.metadata['offered_qos_profiles']
+        assert offered == qos_yaml(profile)
+        assert yaml.safe_load(offered) == topic_metadata['offered_qos_profiles']
+        assert '\n'.join(' ' * 10 + line for line in offered.splitlines()) in text
+
+    messages, counts = rosbags_messages(directory)
+    assert counts == expected_counts
+    assert len(messages) == sum(expected_counts.values())
+    seen = {topic: 0 for topic in written}
+    for topic, timestamp, message in messages:
+        index = seen[topic]
+        seen[topic] += 1
+        assert timestamp == times[topic, index][0]
+        assert_same(written[topic][2][index], message, f'rosbags {topic}[{index}]')
+
+    seen = {topic: 0 for topic in written}
+    for topic, log_ns, publish_ns, message in mcap_messages(directory):
+        index = seen[topic]
+        seen[topic] += 1
+        assert (log_ns, publish_ns) == times[topic, index]
+        assert_same(written[topic][2][index], message, f'mcap_ros2 {topic}[{index}]')
+    assert seen == expected_counts
+
+
+def test_writer_rejects_unknown_topics_and_wrong_types(tmp_path):
+    with BagWriter(tmp_path / 'bag') as writer:
+        writer.add_topic('/a', PHOTOCURRENTS, qos.LOCKSTEP)
+        writer.add_topic('/a', 'photonic_interfaces/Photocurrents', qos.LOCKSTEP)  # same type
+        with pytest.raises(BagError, match='already in .* with type'):
+            writer.add_topic('/a', 'std_msgs/msg/String', qos.LOCKSTEP)
+        with pytest.raises(BagError, match='/b is not a topic'):
+            writer.write('/b', String(), 1)
+        with pytest.raises(BagError, match='carries photonic_interfaces/msg/Photocurrents, '
+                                           'not std_msgs/msg/String'):
+            writer.write('/a', String(), 1)
+        with pytest.raises(BagError, match='no_such_pkg'):
+            writer.add_topic('/c', 'no_such_pkg/msg/Thing', qos.LOCKSTEP)
+    assert read_counts(tmp_path / 'bag') == {'/a': 0}
+    with pytest.raises(BagError, match='is closed'):
+        writer.write('/a', photocurrents(0), 1)
+
+
+# --- (b) the Recorder node on DDS ------------------------------------------------------
+
+def test_recorder_records_every_message_of_live_and_latched_topics(ros_context, spin_until,
+                                                                   tmp_path):
+    count = 150
+    source = Node('bag_test_source', context=ros_context)
+    latched_qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=count,
+                             reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    latched = source.create_publisher(String, '/bag_test/config', latched_qos)
+    for index in range(count):  # before the recorder exists: only latching delivers them
+        latched.publish(String(data=f'config {index}'))
+    live = {'/bag_test/photocurrents': source.create_publisher(
+                Photocurrents, '/bag_test/photocurrents', qos.LOCKSTEP),
+            '/bag_test/heater_command': source.create_publisher(
+                HeaterCommand, '/bag_test/heater_command', qos.LOCKSTEP)}
+    directory = tmp_path / 'live'
+    recorder = Recorder(directory, node_name='bag_test_recorder', context=ros_context,
+                        exclude=r'^/(rosout|parameter_events)$', discovery_period_s=0.1)
+    executor = make_executor('events', ros_context)
+    executor.add_node(source)
+    executor.add_node(recorder)
+    wanted = {'/bag_test/config', *live}
+    try:
+        assert spin_until(executor, lambda: set(recorder.recorded_topics) == wanted and all(
+            publisher.get_subscription_count() for publisher in live.values()), 15.0), \
+            f'recorder subscribed to {recorder.recorded_topics}'
+        for index in range(count):
+            live['/bag_test/photocurrents'].publish(photocurrents(index))
+            live['/bag_test/heater_command'].publish(heater_command(index))
+            executor.spin_once(timeout_sec=0.0)
+        expected = {topic: count for topic in wanted}
+        assert spin_until(executor, lambda: recorder.counts == expected, 20.0), \
+            f'recorded {recorder.counts}, want {count} per topic'
+    finally:
+        recorder.close()
+        executor.shutdown()
+        recorder.destroy_node()
+        source.destroy_node()
+
+    assert read_counts(directory) == expected
+    metadata, _ = load_metadata(directory)
+    assert topic_counts(metadata) == expected
+    offered = {entry['topic_metadata']['name']: entry['topic_metadata']['offered_qos_profiles']
+               for entry in metadata['topics_with_message_count']}
+    assert offered['/bag_test/config'][0]['durability'] == 'transient_local'
+    assert offered['/bag_test/photocurrents'][0]['reliability'] == 'reliable'
+    messages, counts = rosbags_messages(directory)
+    assert counts == expected
+    by_topic = {topic: [m for t, _, m in messages if t == topic] for topic in wanted}
+    assert [m.sample for m in by_topic['/bag_test/photocurrents']] == list(range(count))
+    assert [m.data for m in by_topic['/bag_test/config']] == [
+        f'config {index}' for index in range(count)]
+    decoded = mcap_messages(directory)
+    assert len(decoded) == 3 * count
+    for topic, log_ns, publish_ns, message in decoded:
+        if topic == '/bag_test/photocurrents':
+            assert_same(photocurrents(message.sample), message)
+            stamp = photocurrents(message.sample).header.stamp
+            assert publish_ns == stamp.sec * 10 ** 9 + stamp.nanosec
+        elif topic == '/bag_test/config':
+            assert publish_ns == log_ns  # no header: the receive time
+
+
+# --- (c) a SIGKILLed writer, recovered ---------------------------------------------------
+
+WRITER_CHILD = '''
+import sys
+import time
+from photonic_interfaces.msg import Photocurrents
+from photonic_ros import qos
+from photonic_ros.bag import BagWriter
+
+writer = BagWriter(sys.argv[1], chunk_size=4096, flush_period_s=3600.0)
+topic = '/chip/mzi_c0_r0/photocurrents'
+writer.add_topic(topic, 'photonic_interfaces/msg/Photocurrents', qos.LOCKSTEP)
+sample = 0
+deadline = time.monotonic() + 60.0  # the test kills this process long before
+while time.monotonic() < deadline:
+    writer.write(topic, Photocurrents(sample=sample, laser_on=True,
+                                      detector_ids=['b2', 'c1', 'c2'],
+                                      currents_a=[1e-9, 2e-9, 3e-9 * sample]),
+                 time.time_ns())
+    sample += 1
+    if sample % 100 == 0:
+        writer.flush()
+        print('flushed', sample, flush=True)
+'''
+
+
+def read_flushed(process, at_least, timeout_s):
+    """Return the child's last reported flushed count once it reaches ``at_least``."""
+    deadline = time.monotonic() + timeout_s
+    flushed = 0
+    while flushed < at_least:
+        remaining = deadline - time.monotonic()
+        assert remaining > 0, f'child reported only {flushed} flushed messages'
+        ready, _, _ = select.select([process.stdout], [], [], remaining)
+        if ready:
+            line = process.stdout.readline()
+            assert line, f'child exited ({process.poll()}): {process.stderr.read()}'
+            flushed = int(line.split()[1])
+    return flushed
+
+
+def test_sigkilled_writer_leaves_a_bag_that_recover_makes_whole(tmp_path):
+    directory = tmp_path / 'killed'
+    process = subprocess.Popen([sys.executable, '-c', WRITER_CHILD, str(directory)],
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        flushed = read_flushed(process, 1000, 30.0)
+        os.kill(process.pid, signal.SIGKILL)
+        assert process.wait(timeout=10.0) == -signal.SIGKILL
+    finally:
+        if process.poll() is None:
+            process.kill()
+            process.wait(timeout=10.0)
+        process.stdout.close()
+        process.stderr.close()
+
+    # Before recovery: metadata.yaml describes data on disk, the tail is readable.
+    metadata, _ = load_metadata(directory)
+    assert metadata['message_count'] >= flushed
+    on_disk = read_counts(directory)['/chip/mzi_c0_r0/photocurrents']
+    assert on_disk >= metadata['message_count']
+
+    report = recover(directory)
+    assert not report.was_complete
+    assert report.message_count == on_disk >= flushed
+    assert report.topic_counts == {'/chip/mzi_c0_r0/photocurrents': on_disk}
+    assert not list(directory.glob('.*'))  # no temporary files left
+    metadata, _ = load_metadata(directory)
+    assert metadata['message_count'] == on_disk
+    messages, counts = rosbags_messages(directory)
+    assert counts == {'/chip/mzi_c0_r0/photocurrents': on_disk}
+    assert [m.sample for _, _, m in messages] == list(range(on_disk))
+    decoded = mcap_messages(directory)
+    assert [m.sample for _, _, _, m in decoded] == list(range(on_disk))
+    assert list(decoded[-1][3].currents_a) == [1e-9, 2e-9, 3e-9 * (on_disk - 1)]
+    # A recovered bag is a finished one.
+    assert recover(directory).was_complete
+
+
+@pytest.mark.parametrize('where', ['at_flush', 'after_flush', 'mid_chunk', 'in_header'])
+def test_recover_keeps_every_whole_chunk_of_a_truncated_file(tmp_path, where):
+    source = tmp_path / 'whole'
+    flushed_sizes = []
+    with BagWriter(source, chunk_size=10 ** 6) as writer:
+        writer.add_topic('/p', PHOTOCURRENTS, qos.LOCKSTEP)
+        for sample in range(500):
+            writer.write('/p', photocurrents(sample), 1000 + sample)
+            if sample % 50 == 49:
+                writer.flush()
+                flushed_sizes.append(writer.path.stat().st_size)
+    data = (source / 'whole_0.mcap').read_bytes()
+    boundary = flushed_sizes[4]  # 250 messages in whole chunks
+    cut = {'at_flush': boundary, 'after_flush': boundary + 1,
+           'mid_chunk': (boundary + flushed_sizes[5]) // 2, 'in_header': boundary + 5}[where]
+    broken = tmp_path / 'broken'
+    broken.mkdir()
+    (broken / 'broken_0.mcap').write_bytes(data[:cut])
+
+    report = recover(broken)
+    assert report.message_count == 250
+    assert report.dropped_bytes == cut - boundary
+    _, counts = rosbags_messages(broken)
+    assert counts == {'/p': 250} == read_counts(broken)
+    assert [m.sample for _, _, _, m in mcap_messages(broken)] == list(range(250))
+
+
+# --- (d) refusals ------------------------------------------------------------------------
+
+def test_writer_refuses_an_existing_directory_and_leaves_it_alone(tmp_path):
+    existing = tmp_path / 'existing'
+    existing.mkdir()
+    (existing / 'notes.txt').write_text('keep me')
+    with pytest.raises(BagError, match=re.escape(str(existing)) + '.*already exists'):
+        BagWriter(existing)
+    assert [p.name for p in existing.iterdir()] == ['notes.txt']
+    with BagWriter(tmp_path / 'bag') as writer:
+        writer.add_topic('/p', PHOTOCURRENTS, qos.LOCKSTEP)
+        writer.write('/p', photocurrents(0), 1)
+    before = {p.name: p.read_bytes() for p in (tmp_path / 'bag').iterdir()}
+    with pytest.raises(BagError, match='already exists'):
+        BagWriter(tmp_path / 'bag')
+    assert {p.name: p.read_bytes() for p in (tmp_path / 'bag').iterdir()} == before
+
+
+@pytest.mark.parametrize('content, complaint', [
+    (b'', 'is empty'),
+    (b'this is not an MCAP file at all', 'is not an MCAP file'),
+], ids=['empty', 'not-mcap'])
+def test_recover_names_a_file_that_is_not_a_bag(tmp_path, content, complaint):
+    directory = tmp_path / 'bad'
+    directory.mkdir()
+    path = directory / 'bad_0.mcap'
+    path.write_bytes(content)
+    with pytest.raises(BagError, match=re.escape(str(path)) + '.*' + complaint):
+        recover(directory)
+    assert path.read_bytes() == content
+    assert sorted(p.name for p in directory.iterdir()) == ['bad_0.mcap']
+    with pytest.raises(BagError, match=re.escape(str(path))):
+        read_counts(directory)
+
+
+def test_recover_names_a_path_that_is_not_a_bag_directory(tmp_path):
+    with pytest.raises(BagError, match=re.escape(str(tmp_path)) + '.*no .mcap file'):
+        recover(tmp_path)
+    plain = tmp_path / 'plain.txt'
+    plain.write_text('x')
+    with pytest.raises(BagError, match=re.escape(str(plain)) + '.*is a file'):
+        recover(plain)
+    with pytest.raises(BagError, match='does not exist'):
+        recover(tmp_path / 'missing')
