@@ -144,7 +144,8 @@ class Orchestrator(Node):
                                              callback_group=self._group)
         self.programmed: Programmed | None = None
         self._targets: dict[str, tuple[float, int]] = {}
-        self._current_goal: Any = None
+        self._latest_goal: Any = None     # the goal accepted last
+        self._running_goal: Any = None    # the goal whose procedure runs
         self._stop_requested: set[int] = set()
         self._busy = ''
         self._action = ActionServer(
@@ -300,11 +301,20 @@ class Orchestrator(Node):
 
     async def _samples(self, count: int, laser_on: bool = True, goal: Any = None) -> Reading:
         after = self.monitor.latest_sample
-        timeout = float(self._param('service_timeout_s')) + count * 0.1
+        deadline = time.monotonic() + float(self._param('service_timeout_s')) + count * 0.1
         collection = self.monitor.collect(count, after, self._executor, laser_on)
         try:
-            return await self._deadline_future(collection, timeout,
-                                               f'collecting {count} samples')
+            while True:
+                self._check_goal(goal)
+                remaining = deadline - time.monotonic()
+                if remaining <= 0:
+                    raise OrchestratorError(f'collecting {count} samples: the chip did not '
+                                            'publish them in time')
+                try:
+                    return await self._deadline_future(collection, min(WAIT_SLICE_S, remaining),
+                                                       f'collecting {count} samples')
+                except TimeoutError:
+                    continue
         finally:
             collection.cancel()
 
@@ -383,7 +393,7 @@ class Orchestrator(Node):
                                         on_slice)
 
     async def _calibrate_receivers(self, phases: MeshPhases, plan: ProgrammingPlan,
-                                   unitary: np.ndarray) -> np.ndarray:
+                                   unitary: np.ndarray, goal: Any = None) -> np.ndarray:
         if not self.structure.receiver_ids:
             return np.zeros(0)
         samples = int(self._param('calibration_samples'))
@@ -394,18 +404,18 @@ class Orchestrator(Node):
             theta = 'mzi_c0_r0_theta'
             await self._set_active(('mzi_c0_r0_phi',), False)
             await self._set_targets({PSI: (1.0, 1), theta: (0.5, 1)})
-            await self._wait_settled((PSI, theta), timeout, 'Supplement 1 state')
-            await self._samples(settle)
-            reading = await self._samples(samples)
+            await self._wait_settled((PSI, theta), timeout, 'Supplement 1 state', goal)
+            await self._samples(settle, goal=goal)
+            reading = await self._samples(samples, goal=goal)
             known_phases = MeshPhases(phases.layout, np.array([np.pi / 2]),
                                       phases.phi.copy(), np.zeros(2))
             known = known_receiver_chi(known_phases, [1.0, 0.0])
             _, chi = self._measure(reading)
             offsets = receiver_offsets(chi[None, :], known)
-            await self._lock(plan, timeout)
+            await self._lock(plan, timeout, goal)
             return offsets
-        await self._samples(settle)
-        reading = await self._samples(samples)
+        await self._samples(settle, goal=goal)
+        reading = await self._samples(samples, goal=goal)
         _, chi = self._measure(reading)
         known = relative_phases(unitary @ plan.calibration_vector)
         return receiver_offsets(chi[None, :], known)
@@ -423,8 +433,9 @@ class Orchestrator(Node):
         return GoalResponse.ACCEPT
 
     def _on_accepted(self, goal_handle: Any) -> None:
-        if self._current_goal is not None:
-            self._stop_requested.add(id(self._current_goal))
+        if self._latest_goal is not None:
+            self._stop_requested.add(id(self._latest_goal))
+        self._latest_goal = goal_handle
         goal_handle.execute()
 
     async def _execute_program(self, goal_handle: Any) -> ProgramMesh.Result:
@@ -437,12 +448,15 @@ class Orchestrator(Node):
             result.message = f'bad goal: {error}'
             self.get_logger().warning(result.message)
             return result
-        previous = self._current_goal
-        while previous is not None and self._current_goal is previous:
-            await self._until(lambda: self._current_goal is not previous, 60.0,
-                              'waiting for the preempted goal to stop')
-        await self._until(lambda: not self._busy, 600.0, 'waiting for a running product')
-        self._current_goal = goal_handle
+        try:
+            await self._until(lambda: self._running_goal is None and not self._busy, 600.0,
+                              'waiting for the running goal or product to end', goal_handle)
+        except _Stopped as stop:
+            goal_handle.abort()
+            result.message = f'{stop} before it started'
+            self._stop_requested.discard(id(goal_handle))
+            return result
+        self._running_goal = goal_handle
         self._busy = 'programming'
         timeout = float(goal_handle.request.timeout_s) or float(self._param('lock_timeout_s'))
         feedback = ProgramMesh.Feedback(sections_total=len(self.structure.section_ids))
@@ -460,7 +474,7 @@ class Orchestrator(Node):
             publish_feedback()
             samples_to_lock = max(0, locked - start)
             estimate = self._estimate_fidelity(unitary, plan)
-            offsets = await self._calibrate_receivers(phases, plan, unitary)
+            offsets = await self._calibrate_receivers(phases, plan, unitary, goal_handle)
             locked = self.monitor.latest_sample
             self.programmed = Programmed(unitary, phases, plan, offsets, locked)
             goal_handle.succeed()
@@ -488,7 +502,9 @@ class Orchestrator(Node):
             self.get_logger().error(f'programming failed: {error}')
         finally:
             self._stop_requested.discard(id(goal_handle))
-            self._current_goal = None
+            self._running_goal = None
+            if self._latest_goal is goal_handle:
+                self._latest_goal = None
             self._busy = ''
         result.calibration_real = [float(v) for v in np.real(plan.calibration_vector)]
         result.calibration_imag = [float(v) for v in np.imag(plan.calibration_vector)]
@@ -509,6 +525,9 @@ class Orchestrator(Node):
         real, imag = np.asarray(real, float), np.asarray(imag, float)
         if real.size != imag.size:
             raise ValueError(f'input_real has {real.size} values, input_imag {imag.size}')
+        if real.size != self.n_modes:
+            raise ValueError(f'the input vector has {real.size} values; the chip has '
+                             f'{self.n_modes} modes')
         vector = check_vector(real + 1j * imag, self.n_modes, 'input vector')
         if self.structure.input_stage == 'generator':
             generator_setting(vector)
