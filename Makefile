@@ -34,12 +34,14 @@ test: setup
 test-core: setup
 	@$(IN_ENV) python -m pytest ros2_ws/src/photonic_mesh/test -m 'not ros' $(PYTEST_ARGS)
 
-# The demo: the core on its own, then the ROS graph (chip node and lifecycle
-# controllers in lockstep) locking the paper's gate, printed and shut down.
+# The demo: the core on its own, then the paper's MVM experiment through the
+# ROS graph (chip node, lifecycle controllers and the orchestrator in
+# lockstep): program the gate, calibrate the receiver, run the nine input
+# vectors, print the table beside the paper's bits, record the bag, shut down.
 demo: setup
 	@$(IN_ENV) python -m photonic_mesh.demo
-	@$(IN_ENV) env ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST photonic up \
-		ros2_ws/src/photonic_cli/config/paper_gate.yaml --until-locked 60
+	@$(IN_ENV) env ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST photonic mvm \
+		ros2_ws/src/photonic_cli/config/paper_mvm.yaml --report reports/paper_mvm.json
 
 lint: setup
 	@$(IN_ENV) python -m pytest tests/test_lint.py $(PYTEST_ARGS)

@@ -13,6 +13,8 @@
   <exec_depend>photonic_interfaces</exec_depend>
   <exec_depend>photonic_mesh</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
+  <exec_depend>ament_index_python</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

@@ -8,12 +8,16 @@ stop on SIGINT/SIGTERM through the same flag.
 
 from __future__ import annotations
 
+from datetime import datetime, timezone
+from pathlib import Path
+import re
 import threading
 from typing import Any
 
 import rclpy
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.signals import SignalHandlerOptions
+from photonic_ros.bag import Recorder
 from photonic_ros.runner import make_executor, StopFlag
 
 from .orchestrator import Orchestrator
@@ -29,21 +33,24 @@ def spin_orchestrator(node: Orchestrator, stop: StopFlag, extra_nodes: tuple[Any
     node.attach(executor)
     events = make_executor('events', context)
     events.add_node(node.monitor)
+    recorder_events = make_executor('events', context)
     for extra in extra_nodes:
-        events.add_node(extra)
+        recorder_events.add_node(extra)
 
-    def spin_events() -> None:
+    def spin(executor: Any) -> None:
         while not stop.stop and rclpy.ok(context=context):
             try:
-                events.spin_once(timeout_sec=SPIN_STEP_S)
+                executor.spin_once(timeout_sec=SPIN_STEP_S)
             except (KeyboardInterrupt, ExternalShutdownException):
                 break
             except Exception:
                 if rclpy.ok(context=context):
                     raise
                 break
-    thread = threading.Thread(target=spin_events, name='orchestrator_monitor', daemon=True)
-    thread.start()
+    threads = [threading.Thread(target=spin, args=(e,), name=name, daemon=True)
+               for e, name in ((events, 'orchestrator_monitor'), (recorder_events, 'recorder'))]
+    for thread in threads:
+        thread.start()
     try:
         while not stop.stop and rclpy.ok(context=context):
             executor.spin_once(timeout_sec=SPIN_STEP_S)
@@ -51,13 +58,33 @@ def spin_orchestrator(node: Orchestrator, stop: StopFlag, extra_nodes: tuple[Any
         pass
     finally:
         stop.stop = True
-        thread.join(timeout=5.0)
+        for thread in threads:
+            thread.join(timeout=5.0)
         executor.shutdown()
         events.shutdown()
+        recorder_events.shutdown()
         for extra in extra_nodes:
             extra.destroy_node()
         node.monitor.destroy_node()
         node.destroy_node()
+
+
+def bag_name(node: Orchestrator, run_name: str) -> str:
+    """Name of a run's bag: UTC start time, chip and size, and the run name."""
+    stamp = datetime.now(timezone.utc).strftime('%Y%m%dT%H%M%SZ')
+    label = re.sub(r'[^A-Za-z0-9_.-]+', '_', run_name) or 'run'
+    return f'{stamp}_{node.chip_kind}{node.n_modes}x{node.n_modes}_{label}'
+
+
+def _recorders(node: Orchestrator) -> list[Recorder]:
+    if not node.get_parameter('record').value:
+        return []
+    directory = Path(node.get_parameter('bag_dir').value).expanduser()
+    directory.mkdir(parents=True, exist_ok=True)
+    path = directory / bag_name(node, str(node.get_parameter('run_name').value))
+    node.get_logger().info(f'recording every topic to {path}')
+    # Keep all: DDS buffers while Python writes, so a busy recorder lags but loses nothing.
+    return [Recorder(path, node_name='orchestrator_recorder', depth=0, context=node.context)]
 
 
 def main(args: list[str] | None = None) -> None:
@@ -66,7 +93,8 @@ def main(args: list[str] | None = None) -> None:
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     stop.install()
     try:
-        spin_orchestrator(Orchestrator(), stop)
+        node = Orchestrator()
+        spin_orchestrator(node, stop, tuple(_recorders(node)))
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:

@@ -109,6 +109,12 @@ def _parameter_table() -> list[tuple[str, Any, Any]]:
             'Laser-off samples the orchestrator needs for its dark currents; it turns '
             'the laser off for them if the chip start did not give enough.',
             int_range=(1, 100000))),
+        ('record', True, descriptor('Record every topic of the graph to a new bag.',
+                                    read_only=True)),
+        ('bag_dir', 'bags', descriptor('Folder the bags go to (relative to the working '
+                                       'directory).', read_only=True)),
+        ('run_name', 'run', descriptor('What the run is; part of the bag name.',
+                                       read_only=True)),
         ('relock_period_s', 10.0, descriptor(
             'Chip time (s) after which a product first re-locks with the calibration '
             'vector; 0 never re-locks.', float_range=(0.0, 1e6))),

@@ -10,6 +10,7 @@ chip:
   seed: 2
   noise_profile: paper
   clock_mode: lockstep
+  wait_for_observers: 1   # the orchestrator's recorder: the bag starts at sample 0
 controllers:
   mode: hosted
   parameters:

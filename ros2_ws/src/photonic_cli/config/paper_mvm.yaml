@@ -11,6 +11,7 @@ chip:
   noise_profile: paper
   sample_rate_hz: 1000.0
   clock_mode: lockstep
+  wait_for_observers: 1   # the orchestrator's recorder: the bag starts at sample 0
 controllers:
   mode: hosted
   parameters:

@@ -588,6 +588,7 @@ class BagWriter:
         finally:
             self._file.close()
         _write_atomically(self.directory / METADATA_FILE, _metadata_yaml(metadata), fsync=True)
+        _fsync_directory(self.directory)
 
     def _check_open(self) -> None:
         if self._closed:
@@ -909,8 +910,8 @@ class Recorder(Node):
                  include_hidden: bool = False, chunk_size: int = DEFAULT_CHUNK_SIZE,
                  flush_period_s: float = DEFAULT_FLUSH_PERIOD_S, **node_kwargs: Any) -> None:
         super().__init__(node_name, **node_kwargs)
-        if depth < 1:
-            raise BagError(f'depth must be at least 1, got {depth}')
+        if depth < 0:
+            raise BagError(f'depth must be 0 (keep all) or positive, got {depth}')
         self._wanted = None if topics is None else {
             name if name.startswith('/') else f'/{name}' for name in topics}
         self._exclude = re.compile(exclude) if exclude else None
@@ -918,7 +919,7 @@ class Recorder(Node):
         self._depth = depth
         self._writer = BagWriter(directory, chunk_size=chunk_size,
                                  flush_period_s=flush_period_s)
-        self._subscriptions: dict[str, Any] = {}
+        self._recording: dict[str, Any] = {}
         self._skipped: set[str] = set()
         self._failed: set[str] = set()
         self.get_logger().info(f'recording to {self._writer.directory}')
@@ -938,13 +939,13 @@ class Recorder(Node):
     @property
     def recorded_topics(self) -> list[str]:
         """Return the topics subscribed so far."""
-        return sorted(self._subscriptions)
+        return sorted(self._recording)
 
     def close(self) -> None:
         """Stop recording and close the bag (summary and final metadata.yaml)."""
         if self._writer.closed:
             return
-        for subscription in self._subscriptions.values():
+        for subscription in self._recording.values():
             self.destroy_subscription(subscription)
         self.destroy_timer(self._timer)
         self._writer.close()
@@ -962,7 +963,7 @@ class Recorder(Node):
         self._writer.flush_if_due()
 
     def _wants(self, topic: str) -> bool:
-        if topic in self._subscriptions or topic in self._skipped:
+        if topic in self._recording or topic in self._skipped:
             return False
         if self._wanted is not None:
             return topic in self._wanted
@@ -1006,13 +1007,14 @@ class Recorder(Node):
             self.get_logger().warning(f'{topic}: not every publisher is transient local, so '
                                       'their earlier latched messages are not recorded')
         qos = QoSProfile(
-            history=HistoryPolicy.KEEP_LAST, depth=self._depth,
+            history=HistoryPolicy.KEEP_ALL if self._depth == 0 else HistoryPolicy.KEEP_LAST,
+            depth=max(1, self._depth),
             reliability=ReliabilityPolicy.RELIABLE if all(reliable)
             else ReliabilityPolicy.BEST_EFFORT,
             durability=DurabilityPolicy.TRANSIENT_LOCAL if all(latched)
             else DurabilityPolicy.VOLATILE)
         stamped = message_class.get_fields_and_field_types().get('header') == 'std_msgs/Header'
-        self._subscriptions[topic] = self.create_subscription(
+        self._recording[topic] = self.create_subscription(
             message_class, topic,
             lambda message, topic=topic, stamped=stamped: self._on_message(
                 topic, message, stamped),

@@ -15,10 +15,11 @@ import signal
 import subprocess
 import sys
 import time
+import warnings
 
+from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from mcap.reader import make_reader
-from mcap_ros2.reader import read_ros2_messages
 import numpy as np
 import pytest
 from rclpy.duration import Duration, Infinite
@@ -27,6 +28,7 @@ from rclpy.qos import (DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSPro
                        ReliabilityPolicy)
 from rosbags.highlevel import AnyReader
 from rosgraph_msgs.msg import Clock
+from rclpy.serialization import deserialize_message
 from std_msgs.msg import String
 import yaml
 
@@ -35,6 +37,11 @@ from photonic_ros import qos
 from photonic_ros.bag import (BagError, BagWriter, qos_yaml, read_counts, recover, Recorder,
                               schema_text, SCHEMA_SEPARATOR)
 from photonic_ros.runner import make_executor
+
+with warnings.catch_warnings():
+    # mcap_ros2.reader warns about itself at import (its module docstring).
+    warnings.simplefilter('ignore', DeprecationWarning)
+    from mcap_ros2.reader import read_ros2_messages
 
 PHOTOCURRENTS = 'photonic_interfaces/msg/Photocurrents'
 DETECTORS = ['mzi_c0_r0_b2', 'mzi_c0_r0_c1', 'mzi_c0_r0_c2']
@@ -159,7 +166,7 @@ def test_written_bag_reads_back_the_same_with_rosbags_and_mcap_ros2(tmp_path):
         '/orchestrator/note': ('std_msgs/msg/String', qos.LATCHED,
                                [String(data='phase 0.15 π, "quoted"'), String()]),
         '/clock': ('rosgraph_msgs/msg/Clock', qos.LOCKSTEP,
-                   [Clock(), Clock(clock=Clock().clock.__class__(sec=-2, nanosec=3))]),
+                   [Clock(), Clock(clock=Time(sec=-2, nanosec=3))]),
         '/diagnostics': ('diagnostic_msgs/msg/DiagnosticArray', qos.TELEMETRY,
                          [diagnostics(False), diagnostics(True)]),
         '/unused': ('std_msgs/msg/String', qos.TELEMETRY, []),
@@ -210,6 +217,15 @@ def test_written_bag_reads_back_the_same_with_rosbags_and_mcap_ros2(tmp_path):
         assert yaml.safe_load(offered) == topic_metadata['offered_qos_profiles']
         assert '\n'.join(' ' * 10 + line for line in offered.splitlines()) in text
 
+    # rclpy's own deserializer takes the payloads as they are (no trailing junk).
+    with open(directory / 'run_0.mcap', 'rb') as stream:
+        seen = {topic: 0 for topic in written}
+        for _, channel, record in make_reader(stream).iter_messages():
+            original = written[channel.topic][2][seen[channel.topic]]
+            seen[channel.topic] += 1
+            assert deserialize_message(record.data, type(original)) == original
+    assert seen == expected_counts
+
     messages, counts = rosbags_messages(directory)
     assert counts == expected_counts
     assert len(messages) == sum(expected_counts.values())
@@ -231,6 +247,9 @@ def test_written_bag_reads_back_the_same_with_rosbags_and_mcap_ros2(tmp_path):
 
 def test_writer_rejects_unknown_topics_and_wrong_types(tmp_path):
     with BagWriter(tmp_path / 'bag') as writer:
+        # metadata.yaml is there from the start, so even a bag killed at once opens.
+        metadata, _ = load_metadata(tmp_path / 'bag')
+        assert metadata['message_count'] == 0 and metadata['topics_with_message_count'] == []
         writer.add_topic('/a', PHOTOCURRENTS, qos.LOCKSTEP)
         writer.add_topic('/a', 'photonic_interfaces/Photocurrents', qos.LOCKSTEP)  # same type
         with pytest.raises(BagError, match='already in .* with type'):
@@ -313,7 +332,7 @@ def test_recorder_records_every_message_of_live_and_latched_topics(ros_context, 
 
 # --- (c) a SIGKILLed writer, recovered ---------------------------------------------------
 
-WRITER_CHILD = '''
+WRITER_CHILD = """
 import sys
 import time
 from photonic_interfaces.msg import Photocurrents
@@ -334,7 +353,7 @@ while time.monotonic() < deadline:
     if sample % 100 == 0:
         writer.flush()
         print('flushed', sample, flush=True)
-'''
+"""
 
 
 def read_flushed(process, at_least, timeout_s):
@@ -394,7 +413,7 @@ def test_sigkilled_writer_leaves_a_bag_that_recover_makes_whole(tmp_path):
 def test_recover_keeps_every_whole_chunk_of_a_truncated_file(tmp_path, where):
     source = tmp_path / 'whole'
     flushed_sizes = []
-    with BagWriter(source, chunk_size=10 ** 6) as writer:
+    with BagWriter(source, chunk_size=10 ** 6, flush_period_s=3600.0) as writer:
         writer.add_topic('/p', PHOTOCURRENTS, qos.LOCKSTEP)
         for sample in range(500):
             writer.write('/p', photocurrents(sample), 1000 + sample)
