@@ -33,8 +33,8 @@ from dataclasses import dataclass
 import time
 from typing import Any, Awaitable, Callable
 
-from lifecycle_msgs.msg import Transition
-from lifecycle_msgs.srv import ChangeState
+from lifecycle_msgs.msg import State, Transition
+from lifecycle_msgs.srv import ChangeState, GetState
 import numpy as np
 from photonic_interfaces.action import ProgramMesh
 from photonic_interfaces.srv import MatrixVectorProduct, SetInputVector, SetTarget
@@ -143,6 +143,9 @@ class Orchestrator(Node):
                             for s in sections}
         self._change_state = {s: self.create_client(
             ChangeState, f'{names.section_node(s)}/change_state', callback_group=self._group)
+            for s in sections}
+        self._get_state = {s: self.create_client(
+            GetState, f'{names.section_node(s)}/get_state', callback_group=self._group)
             for s in sections}
         self._set_input = self.create_client(SetInputVector, names.SET_INPUT_VECTOR,
                                              callback_group=self._group)
@@ -253,20 +256,23 @@ class Orchestrator(Node):
         self._targets.update(targets)
 
     async def _set_active(self, sections: tuple[str, ...], active: bool) -> None:
+        verb = 'activate' if active else 'deactivate'
         transition = Transition.TRANSITION_ACTIVATE if active else Transition.TRANSITION_DEACTIVATE
-        timeout = float(self._param('service_timeout_s'))
-        await self._until(lambda: all(s in self.monitor.states for s in sections), timeout,
-                          'waiting for every section to report its state')
-        todo = [s for s in sections if bool(self.monitor.states[s].active) != active]
+        wanted = State.PRIMARY_STATE_ACTIVE if active else State.PRIMARY_STATE_INACTIVE
+        # Ask each node its lifecycle state: the last SectionState lags a transition.
+        current = await self._gather([self._call(self._get_state[s], GetState.Request(),
+                                                 f'lifecycle state of {s}') for s in sections])
+        todo = [s for s, r in zip(sections, current) if r.current_state.id != wanted]
         futures = [self._call(self._change_state[s],
                               ChangeState.Request(transition=Transition(id=transition)),
-                              f'{"activate" if active else "deactivate"} {s}') for s in todo]
+                              f'{verb} {s}') for s in todo]
         for section_id, response in zip(todo, await self._gather(futures)):
             if not response.success:
-                raise OrchestratorError(f'{section_id} did not '
-                                        f'{"activate" if active else "deactivate"}')
-        await self._until(lambda: all(bool(self.monitor.states[s].active) == active
-                                      for s in sections), timeout,
+                raise OrchestratorError(f'{section_id} did not {verb}')
+        await self._until(lambda: all(s in self.monitor.states and
+                                      bool(self.monitor.states[s].active) == active
+                                      for s in sections),
+                          float(self._param('service_timeout_s')),
                           'waiting for the sections to report the lifecycle change')
 
     async def _set_input_vector(self, vector: np.ndarray) -> np.ndarray:
