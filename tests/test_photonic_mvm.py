@@ -77,11 +77,10 @@ def test_photonic_mvm_paper_records_a_bag_both_readers_accept(tmp_path):
         assert decoded.n_modes == 2 and len(decoded.unitary_real) == 4
     assert {t: n for t, n in rosbags_counts.items() if n} == mcap_counts
     for topic, values in samples.items():
-        # The chip waits for the recorder's ground-truth subscription; the other
-        # subscriptions match asynchronously and may miss the very first samples.
-        # From there on every sample is recorded exactly once.
-        assert values and min(values) <= 3, (topic, min(values))
-        assert sorted(values) == list(range(min(values), max(values) + 1)), (
-            f'{topic}: {max(values) + 1 - min(values) - len(set(values))} samples missing')
+        # Every sample from 0 to the end, once: the chip waited for the recorder,
+        # which subscribes to the ground truth after every other topic.
+        assert values and min(values) == 0, (topic, min(values))
+        assert sorted(values) == list(range(max(values) + 1)), (
+            f'{topic}: {max(values) + 1 - len(set(values))} samples missing')
     last = max(max(v) for v in samples.values())
     assert all(max(v) >= last - 1 for v in samples.values())

@@ -17,6 +17,7 @@ from typing import Any
 import rclpy
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.signals import SignalHandlerOptions
+from photonic_ros import names
 from photonic_ros.bag import Recorder
 from photonic_ros.runner import make_executor, StopFlag
 
@@ -83,8 +84,16 @@ def _recorders(node: Orchestrator) -> list[Recorder]:
     directory.mkdir(parents=True, exist_ok=True)
     path = directory / bag_name(node, str(node.get_parameter('run_name').value))
     node.get_logger().info(f'recording every topic to {path}')
-    # Keep all: DDS buffers while Python writes, so a busy recorder lags but loses nothing.
-    return [Recorder(path, node_name='orchestrator_recorder', depth=0, context=node.context)]
+    structure = node.structure
+    first = [names.photocurrents(g) for g in structure.detector_groups() if g != 'receivers']
+    first += [names.RECEIVERS] if structure.receiver_ids else []
+    for section_id in structure.section_ids:
+        first += [names.heater_command(section_id), names.section_state(section_id),
+                  names.section_config(section_id)]
+    # Keep all: DDS buffers while Python writes, so a busy recorder lags but loses
+    # nothing. The ground truth last: the chip's wait_for_observers starts on it.
+    return [Recorder(path, node_name='orchestrator_recorder', depth=0, first=first,
+                     last=[names.GROUND_TRUTH], context=node.context)]
 
 
 def main(args: list[str] | None = None) -> None:

@@ -901,11 +901,16 @@ class Recorder(Node):
     (``depth``) so DDS buffers while Python is busy. Each message is written
     with log time = receive time (``time.time_ns()``) and publish time = its
     ``header.stamp`` if it has a ``std_msgs/Header``, else the receive time.
-    Topics whose type cannot be found are skipped with one warning.
+    Topics whose type cannot be found are skipped with one warning. Topics in
+    ``last`` are subscribed one discovery period after every topic in
+    ``first`` is: a publisher
+    that waits for a subscriber on a ``last`` topic (the chip's
+    ``wait_for_observers``) then starts after the recorder hears the others.
     """
 
     def __init__(self, directory: Union[str, Path], *, node_name: str = 'bag_recorder',
                  topics: Optional[Sequence[str]] = None, exclude: Optional[str] = None,
+                 first: Sequence[str] = (), last: Sequence[str] = (),
                  discovery_period_s: float = 0.5, depth: int = 1000,
                  include_hidden: bool = False, chunk_size: int = DEFAULT_CHUNK_SIZE,
                  flush_period_s: float = DEFAULT_FLUSH_PERIOD_S, **node_kwargs: Any) -> None:
@@ -916,6 +921,9 @@ class Recorder(Node):
             name if name.startswith('/') else f'/{name}' for name in topics}
         self._exclude = re.compile(exclude) if exclude else None
         self._include_hidden = include_hidden
+        self._first = set(first)
+        self._last = set(last)
+        self._first_done = False
         self._depth = depth
         self._writer = BagWriter(directory, chunk_size=chunk_size,
                                  flush_period_s=flush_period_s)
@@ -974,9 +982,19 @@ class Recorder(Node):
     def _discover(self) -> None:
         if self._writer.closed:
             return
+        deferred = []
         for topic, types in self.get_topic_names_and_types():
-            if self._wants(topic):
+            if not self._wants(topic):
+                continue
+            if topic in self._last:
+                deferred.append((topic, types))
+            else:
                 self._subscribe(topic, types)
+        if self._first_done:
+            for topic, types in deferred:
+                self._subscribe(topic, types)
+        # One discovery period later, so the first topics' matching has settled.
+        self._first_done = self._first <= set(self._recording)
 
     def _skip(self, topic: str, reason: str) -> None:
         self._skipped.add(topic)

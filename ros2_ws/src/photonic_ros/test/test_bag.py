@@ -371,6 +371,35 @@ def read_flushed(process, at_least, timeout_s):
     return flushed
 
 
+def test_recorder_subscribes_last_topics_after_every_first_topic(ros_context, spin_until,
+                                                                 tmp_path):
+    source = Node('bag_order_source', context=ros_context)
+    gate = source.create_publisher(String, '/bag_order/gate', qos.TELEMETRY)
+    source.create_publisher(String, '/bag_order/early', qos.TELEMETRY)
+    recorder = Recorder(tmp_path / 'order', node_name='bag_order_recorder', context=ros_context,
+                        topics=['/bag_order/gate', '/bag_order/early', '/bag_order/late'],
+                        first=['/bag_order/early', '/bag_order/late'], last=['/bag_order/gate'],
+                        discovery_period_s=0.1)
+    executor = make_executor('events', ros_context)
+    executor.add_node(source)
+    executor.add_node(recorder)
+    try:
+        assert spin_until(executor, lambda: '/bag_order/early' in recorder.recorded_topics, 15.0)
+        # The gate's publisher was seen in the same pass, but /bag_order/late is missing.
+        assert '/bag_order/gate' not in recorder.recorded_topics
+        assert gate.get_subscription_count() == 0
+        source.create_publisher(String, '/bag_order/late', qos.TELEMETRY)
+        assert spin_until(executor, lambda: gate.get_subscription_count() == 1, 15.0), \
+            f'recorder subscribed to {recorder.recorded_topics}'
+        assert set(recorder.recorded_topics) == {'/bag_order/gate', '/bag_order/early',
+                                                 '/bag_order/late'}
+    finally:
+        recorder.close()
+        executor.shutdown()
+        recorder.destroy_node()
+        source.destroy_node()
+
+
 def test_sigkilled_writer_leaves_a_bag_that_recover_makes_whole(tmp_path):
     directory = tmp_path / 'killed'
     process = subprocess.Popen([sys.executable, '-c', WRITER_CHILD, str(directory)],
