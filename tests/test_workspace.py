@@ -295,10 +295,13 @@ def test_shm_files_of_killed_process_are_removed(fastdds_shm_tools):
 
     def orphans():
         # Other processes of this run may own new files too: count only the
-        # groups no live process holds (the killed node's among them).
-        new = fastdds_shm_tools.snapshot() - before
-        return {name for base, names in fastdds_shm_tools.groups(new).items()
-                if not fastdds_shm_tools.in_use(base) for name in names}
+        # groups no live process holds (the killed node's among them). A group
+        # with a file from before the test (a port an earlier test's participant
+        # opened) is not the test's, and the cleanup leaves it alone by design.
+        now = fastdds_shm_tools.snapshot()
+        return {name for base, names in fastdds_shm_tools.groups(now).items()
+                if not set(names) & before and not fastdds_shm_tools.in_use(base)
+                for name in names}
     leftover = orphans()
     assert leftover, 'expected SIGKILL to leave shm files behind'
     removed = set(fastdds_shm_tools.remove_orphans(before))
