@@ -19,7 +19,7 @@ from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.signals import SignalHandlerOptions
 from photonic_ros import names
 from photonic_ros.bag import Recorder
-from photonic_ros.runner import make_executor, StopFlag
+from photonic_ros.runner import make_executor, spin_until_stopped, StopFlag
 
 from .orchestrator import Orchestrator
 
@@ -38,25 +38,13 @@ def spin_orchestrator(node: Orchestrator, stop: StopFlag, extra_nodes: tuple[Any
     for extra in extra_nodes:
         recorder_events.add_node(extra)
 
-    def spin(executor: Any) -> None:
-        while not stop.stop and rclpy.ok(context=context):
-            try:
-                executor.spin_once(timeout_sec=SPIN_STEP_S)
-            except (KeyboardInterrupt, ExternalShutdownException):
-                break
-            except Exception:
-                if rclpy.ok(context=context):
-                    raise
-                break
-    threads = [threading.Thread(target=spin, args=(e,), name=name, daemon=True)
+    threads = [threading.Thread(target=spin_until_stopped,
+                                args=(e, context, SPIN_STEP_S, stop), name=name, daemon=True)
                for e, name in ((events, 'orchestrator_monitor'), (recorder_events, 'recorder'))]
     for thread in threads:
         thread.start()
     try:
-        while not stop.stop and rclpy.ok(context=context):
-            executor.spin_once(timeout_sec=SPIN_STEP_S)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
+        spin_until_stopped(executor, context, SPIN_STEP_S, stop)
     finally:
         stop.stop = True
         for thread in threads:

@@ -50,7 +50,7 @@ from photonic_mesh.programming import choose_calibration_vector, plan_targets, P
 from photonic_mesh.validation import check_unitary, check_vector
 from photonic_ros import names
 from photonic_ros.params import descriptor
-from rclpy.action import ActionServer, CancelResponse, GoalResponse
+from rclpy.action import ActionServer, CancelResponse
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.executors import Executor
 from rclpy.node import Node
@@ -159,7 +159,7 @@ class Orchestrator(Node):
         self._busy = ''
         self._action = ActionServer(
             self, ProgramMesh, '~/program', execute_callback=self._execute_program,
-            goal_callback=self._on_goal, cancel_callback=lambda _: CancelResponse.ACCEPT,
+            cancel_callback=lambda _: CancelResponse.ACCEPT,
             handle_accepted_callback=self._on_accepted, callback_group=self._group)
         self.create_service(MatrixVectorProduct, '~/multiply', self._on_multiply,
                             callback_group=self._group)
@@ -208,23 +208,30 @@ class Orchestrator(Node):
         inner.add_done_callback(on_inner)
         return outer
 
-    async def _until(self, predicate: Callable[[], bool], timeout_s: float, what: str,
-                     goal: Any = None, on_slice: Callable[[], None] | None = None) -> None:
-        """Wait until ``predicate`` holds, in slices that check cancel and preemption."""
+    async def _await_in_slices(self, future: Future, timeout_s: float, what: str,
+                               goal: Any = None,
+                               on_slice: Callable[[], None] | None = None) -> Any:
+        """Await ``future`` in short slices that check cancel and preemption."""
         deadline = time.monotonic() + timeout_s
         while True:
             self._check_goal(goal)
             remaining = deadline - time.monotonic()
             if remaining <= 0:
                 raise OrchestratorError(f'{what}: not within {timeout_s:g} s')
-            waiter = self.monitor.wait_for(predicate, self._executor)
             try:
-                await self._deadline_future(waiter, min(WAIT_SLICE_S, remaining), what)
-                return
+                return await self._deadline_future(future, min(WAIT_SLICE_S, remaining), what)
             except TimeoutError:
-                waiter.cancel()
                 if on_slice is not None:
                     on_slice()
+
+    async def _until(self, predicate: Callable[[], bool], timeout_s: float, what: str,
+                     goal: Any = None, on_slice: Callable[[], None] | None = None) -> None:
+        """Wait until ``predicate`` holds after a message (see MeshMonitor.wait_for)."""
+        waiter = self.monitor.wait_for(predicate, self._executor)
+        try:
+            await self._await_in_slices(waiter, timeout_s, what, goal, on_slice)
+        finally:
+            waiter.cancel()
 
     async def _call(self, client: Any, request: Any, what: str) -> Any:
         timeout = float(self._param('service_timeout_s'))
@@ -312,21 +319,12 @@ class Orchestrator(Node):
         return self.monitor.latest_sample
 
     async def _samples(self, count: int, laser_on: bool = True, goal: Any = None) -> Reading:
-        after = self.monitor.latest_sample
-        deadline = time.monotonic() + float(self._param('service_timeout_s')) + count * 0.1
-        collection = self.monitor.collect(count, after, self._executor, laser_on)
+        collection = self.monitor.collect(count, self.monitor.latest_sample, self._executor,
+                                          laser_on)
+        timeout = float(self._param('service_timeout_s')) + count * 0.1
         try:
-            while True:
-                self._check_goal(goal)
-                remaining = deadline - time.monotonic()
-                if remaining <= 0:
-                    raise OrchestratorError(f'collecting {count} samples: the chip did not '
-                                            'publish them in time')
-                try:
-                    return await self._deadline_future(collection, min(WAIT_SLICE_S, remaining),
-                                                       f'collecting {count} samples')
-                except TimeoutError:
-                    continue
+            return await self._await_in_slices(collection, timeout,
+                                               f'collecting {count} samples', goal)
         finally:
             collection.cancel()
 
@@ -411,25 +409,22 @@ class Orchestrator(Node):
         samples = int(self._param('calibration_samples'))
         settle = int(self._param('settle_samples'))
         timeout = float(self._param('lock_timeout_s'))
-        if self.structure.input_stage == 'generator':
+        paper = self.structure.input_stage == 'generator'
+        if paper:
             # Supplement 1: [1, 0] in, theta at PR(C) = 1/2 (theta = pi/2), chi_C = 0.
             theta = 'mzi_c0_r0_theta'
             await self._set_active(('mzi_c0_r0_phi',), False)
             await self._set_targets({PSI: (1.0, 1), theta: (0.5, 1)})
             await self._wait_settled((PSI, theta), timeout, 'Supplement 1 state', goal)
-            await self._samples(settle, goal=goal)
-            reading = await self._samples(samples, goal=goal)
             known_phases = MeshPhases(phases.layout, np.array([np.pi / 2]),
                                       phases.phi.copy(), np.zeros(2))
             known = known_receiver_chi(known_phases, [1.0, 0.0])
-            _, chi = self._measure(reading)
-            offsets = receiver_offsets(chi[None, :], known)
-            await self._lock(plan, timeout, goal)
-            return offsets
+        else:
+            known = relative_phases(unitary @ plan.calibration_vector)
         await self._samples(settle, goal=goal)
-        reading = await self._samples(samples, goal=goal)
-        _, chi = self._measure(reading)
-        known = relative_phases(unitary @ plan.calibration_vector)
+        _, chi = self._measure(await self._samples(samples, goal=goal))
+        if paper:
+            await self._lock(plan, timeout, goal)
         return receiver_offsets(chi[None, :], known)
 
     def _estimate_fidelity(self, unitary: np.ndarray, plan: ProgrammingPlan
@@ -441,9 +436,6 @@ class Orchestrator(Node):
         return fidelity(unitary, estimate), fidelity_free_output_phases(unitary, estimate)
 
     # Action --------------------------------------------------------------
-    def _on_goal(self, goal: ProgramMesh.Goal) -> GoalResponse:
-        return GoalResponse.ACCEPT
-
     def _on_accepted(self, goal_handle: Any) -> None:
         if self._latest_goal is not None:
             self._stop_requested.add(id(self._latest_goal))
@@ -545,7 +537,8 @@ class Orchestrator(Node):
             generator_setting(vector)
         return vector
 
-    async def multiply(self, vector: np.ndarray, average: int) -> ProductResult:
+    async def multiply(self, vector: np.ndarray, average: int
+                       ) -> tuple[ProductResult, Reading]:
         """Run one product on the programmed mesh (loops held, relock when due)."""
         programmed = self.programmed
         assert programmed is not None
@@ -564,8 +557,7 @@ class Orchestrator(Node):
         ratios, chi = self._measure(reading)
         result = product_result(programmed.unitary, applied, ratios,
                                 chi - programmed.receiver_offsets)
-        self._last_reading = reading
-        return result
+        return result, reading
 
     async def _on_multiply(self, request: MatrixVectorProduct.Request,
                            response: MatrixVectorProduct.Response
@@ -580,7 +572,7 @@ class Orchestrator(Node):
             self._busy = 'running a product'
             try:
                 average = int(request.average_samples) or int(self._param('average_samples'))
-                result = await self.multiply(vector, average)
+                result, reading = await self.multiply(vector, average)
             finally:
                 self._busy = ''
         except (ValueError, OrchestratorError, TimeoutError) as error:
@@ -588,7 +580,6 @@ class Orchestrator(Node):
             response.message = str(error)
             self.get_logger().warning(f'product refused: {error}')
             return response
-        reading = self._last_reading
         response.success = True
         _fill(response, result, reading)
         return response

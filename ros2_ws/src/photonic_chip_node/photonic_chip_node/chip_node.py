@@ -51,9 +51,9 @@ from photonic_mesh.chip import CHIP_KINDS, ChipStructure, detector_group, make_c
 from photonic_mesh.mesh import TOPOLOGIES
 from photonic_mesh.profiles import get_profile, PROFILES
 from photonic_ros import names, qos
+from photonic_ros.params import descriptor
 from photonic_ros.runner import run
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, \
-    SetParametersResult
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import ParameterException
 from rclpy.logging import get_logger
@@ -73,30 +73,22 @@ _DIAGNOSTICS_PERIOD_S = 1.0
 _WARN_THROTTLE_S = 1.0
 
 
-def _float_range(low: float, high: float) -> list[FloatingPointRange]:
-    return [FloatingPointRange(from_value=low, to_value=high, step=0.0)]
-
-
-def _int_range(low: int, high: int) -> list[IntegerRange]:
-    return [IntegerRange(from_value=low, to_value=high, step=1)]
-
-
 # Structural, hence read-only: name -> (default, description, integer range,
 # float range, allowed strings).
 _STRUCTURAL_PARAMETERS: dict[str, tuple[Any, str, Any, Any, tuple[str, ...]]] = {
     'chip': ('paper', "'paper' (the paper's 3-stage chip: psi generator, one gate, one "
              "coherent receiver) or 'mesh' (N x N mesh with modulators, output phase screen "
              'and N-1 receivers)', None, None, CHIP_KINDS),
-    'n_modes': (2, 'modes N of a mesh chip (ignored for the paper chip)', _int_range(2, 64),
+    'n_modes': (2, 'modes N of a mesh chip (ignored for the paper chip)', (2, 64),
                 None, ()),
     'topology': ('clements', 'mesh layout of a mesh chip: clements (rectangular) or reck '
                  '(triangular)', None, None, TOPOLOGIES),
     'seed': (0, 'seed of the chip RNG (device parameters, drift, noise): the same seed gives '
-             'the same run in lockstep', _int_range(0, 2 ** 63 - 1), None, ()),
+             'the same run in lockstep', (0, 2 ** 63 - 1), None, ()),
     'noise_profile': ('paper', 'noise profile of photonic_mesh.profiles: ideal or paper',
                       None, None, tuple(sorted(PROFILES))),
     'sample_rate_hz': (1000.0, 'detector sample rate (Hz); one chip step lasts '
-                       '1 / sample_rate_hz of (simulated) time', None, _float_range(1.0, 1e5),
+                       '1 / sample_rate_hz of (simulated) time', None, (1.0, 1e5),
                        ()),
     'clock_mode': ('lockstep', 'lockstep: publish /clock and wait for every expected section '
                    'each sample (deterministic); realtime: free-run at sample_rate_hz on the '
@@ -107,22 +99,22 @@ _STRUCTURAL_PARAMETERS: dict[str, tuple[Any, str, Any, Any, tuple[str, ...]]] = 
 _RUNTIME_PARAMETERS: dict[str, tuple[Any, str, bool, Any, Any]] = {
     'lockstep_timeout_s': (1.0, 'lockstep: longest wall time (s) to wait for the answers to a '
                            'sample before stepping anyway (warned and counted)', False, None,
-                           _float_range(0.001, 60.0)),
+                           (0.001, 60.0)),
     'startup_timeout_s': (30.0, 'lockstep: longest wall time (s) to wait, before sample 0, '
                           'until every expected section is connected (its heater command '
                           'publisher matched, its detector groups subscribed)', False, None,
-                          _float_range(0.0, 600.0)),
+                          (0.0, 600.0)),
     'expected_sections': ([ALL_SECTIONS], "section ids the lockstep waits for; ['*'] means "
                           'every section of the chip, an empty list none', False, None, None),
     'dark_samples': (32, 'the first samples are taken with the laser off so controllers '
-                     'measure dark current', True, _int_range(0, 2 ** 31 - 1), None),
+                     'measure dark current', True, (0, 2 ** 31 - 1), None),
     'max_samples': (0, 'stop stepping after this many samples (0: run forever)', False,
-                    _int_range(0, 2 ** 63 - 1), None),
+                    (0, 2 ** 63 - 1), None),
     'wait_for_observers': (0, 'lockstep: before sample 0 also wait for this many subscribers '
                            'of /chip/ground_truth (a recorder or evaluator that must see the '
-                           'run from its start)', True, _int_range(0, 1000), None),
+                           'run from its start)', True, (0, 1000), None),
     'initial_voltage_v': (0.0, 'voltage (V) on every heater before its first command', True,
-                          None, _float_range(0.0, 1000.0)),
+                          None, (0.0, 1000.0)),
 }
 
 
@@ -283,17 +275,13 @@ class ChipNode(Node):
 
     def _declare(self, name: str, default: Any, text: str, read_only: bool,
                  int_range: Any, float_range: Any) -> None:
-        descriptor = ParameterDescriptor(description=text, read_only=read_only)
-        if int_range:
-            descriptor.integer_range = int_range
-        if float_range:
-            descriptor.floating_point_range = float_range
+        parameter_descriptor = descriptor(text, read_only, float_range, int_range)
         if name == 'expected_sections':
             # Dynamically typed so an empty list means "none" however it is
             # typed (rclpy makes [] a byte array; the command line leaves it
             # unset); _check_parameter accepts lists of strings only.
-            descriptor.dynamic_typing = True
-        self.declare_parameter(name, default, descriptor)
+            parameter_descriptor.dynamic_typing = True
+        self.declare_parameter(name, default, parameter_descriptor)
 
     def _value(self, name: str) -> Any:
         # get_parameter_or: an empty list from the command line or a YAML file

@@ -12,7 +12,7 @@ destroyed and the context shuts down in order.
 from __future__ import annotations
 
 import signal
-from typing import Callable, Sequence
+from typing import Any, Callable, Sequence
 
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
@@ -45,6 +45,22 @@ def make_executor(kind: str = 'events', context: rclpy.context.Context | None = 
     raise ValueError(f'unknown executor {kind!r}: allowed are events, single')
 
 
+def spin_until_stopped(executor: Any, context: rclpy.context.Context | None = None,
+                       timeout_sec: float = 0.1, stop: StopFlag | None = None) -> None:
+    """Drive ``executor`` with ``spin_once`` until the context shuts down or ``stop``."""
+    while rclpy.ok(context=context) and not (stop is not None and stop.stop):
+        try:
+            executor.spin_once(timeout_sec=timeout_sec)
+        except (KeyboardInterrupt, ExternalShutdownException):
+            break
+        except Exception:
+            # A callback running while the context shuts down fails on the
+            # invalid context: that is the shutdown, not an error.
+            if rclpy.ok(context=context):
+                raise
+            break
+
+
 def spin_nodes(nodes: Sequence[Node], executor_kind: str = 'events',
                context: rclpy.context.Context | None = None, timeout_sec: float = 0.1,
                stop: StopFlag | None = None) -> None:
@@ -53,17 +69,7 @@ def spin_nodes(nodes: Sequence[Node], executor_kind: str = 'events',
     for node in nodes:
         executor.add_node(node)
     try:
-        while rclpy.ok(context=context) and not (stop is not None and stop.stop):
-            try:
-                executor.spin_once(timeout_sec=timeout_sec)
-            except (KeyboardInterrupt, ExternalShutdownException):
-                break
-            except Exception:
-                # A callback running while the context shuts down fails on the
-                # invalid context: that is the shutdown, not an error.
-                if rclpy.ok(context=context):
-                    raise
-                break
+        spin_until_stopped(executor, context, timeout_sec, stop)
     finally:
         executor.shutdown()
         for node in nodes:

@@ -41,8 +41,8 @@ from photonic_mesh.chip import CHIP_KINDS, detector_group, make_structure, Secti
 from photonic_mesh.control import ControllerConfig, LAWS, Measurement, SectionBank
 from photonic_mesh.mesh import TOPOLOGIES
 from photonic_ros import names, qos, runner
-from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
-                                SetParametersResult)
+from photonic_ros.params import descriptor
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import ParameterException
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
@@ -130,82 +130,66 @@ def stamp_seconds(stamp: Time) -> float:
     return stamp.sec + 1e-9 * stamp.nanosec
 
 
-def _descriptor(description: str, *, read_only: bool = False,
-                float_range: Optional[tuple[float, float]] = None,
-                int_range: Optional[tuple[int, int]] = None,
-                constraints: str = '') -> ParameterDescriptor:
-    descriptor = ParameterDescriptor(description=description, read_only=read_only,
-                                     additional_constraints=constraints)
-    if float_range is not None:
-        descriptor.floating_point_range = [
-            FloatingPointRange(from_value=float(float_range[0]), to_value=float(float_range[1]),
-                               step=0.0)]
-    if int_range is not None:
-        descriptor.integer_range = [
-            IntegerRange(from_value=int(int_range[0]), to_value=int(int_range[1]), step=1)]
-    return descriptor
-
-
 def _parameter_table(section_id: str) -> list[tuple[str, Any, ParameterDescriptor]]:
     """Every parameter of the node: name, default, descriptor (SI units)."""
     c = ControllerConfig()
     return [
-        ('section_id', section_id, _descriptor(
+        ('section_id', section_id, descriptor(
             'Section this node controls, e.g. mzi_c0_r0_phi (default: the node name).',
             read_only=True)),
-        ('chip', 'paper', _descriptor(
+        ('chip', 'paper', descriptor(
             'Chip the section belongs to; read when configuring.',
             constraints=f'one of {", ".join(CHIP_KINDS)}; change only while unconfigured')),
-        ('n_modes', 2, _descriptor(
+        ('n_modes', 2, descriptor(
             'Number of modes of the chip (the paper chip has 2); read when configuring.',
             int_range=(2, 64), constraints='change only while unconfigured')),
-        ('topology', 'clements', _descriptor(
+        ('topology', 'clements', descriptor(
             'Mesh topology of the chip.', read_only=True,
             constraints=f'one of {", ".join(TOPOLOGIES)}')),
-        ('target_pr', 0.5, _descriptor(
+        ('target_pr', 0.5, descriptor(
             'Target power ratio PR = P(sensor) / P_T, dimensionless.', float_range=(0.0, 1.0))),
-        ('slope', 1, _descriptor(
+        ('slope', 1, descriptor(
             'Sign of dPR/d(heater power) the loop locks on.', int_range=(-1, 1),
             constraints='-1 or +1')),
-        ('law', c.law, _descriptor(
+        ('law', c.law, descriptor(
             'Control law: the integral law of the paper or the sine (phase-axis) law.',
             constraints=f'one of {", ".join(LAWS)}')),
-        ('integral_gain', c.integral_gain, _descriptor(
+        ('integral_gain', c.integral_gain, descriptor(
             'Integral law gain k, in W/s per unit PR error.', float_range=(0.0, 1e6),
             constraints='> 0')),
-        ('sine_gain', c.sine_gain, _descriptor(
+        ('sine_gain', c.sine_gain, descriptor(
             'Sine law: fraction of the phase error corrected per sample before lock.',
             float_range=(0.0, 1.9), constraints='in (0, 1.9]')),
-        ('locked_sine_gain', c.locked_sine_gain, _descriptor(
+        ('locked_sine_gain', c.locked_sine_gain, descriptor(
             'Sine law: fraction of the phase error corrected per sample once locked.',
             float_range=(0.0, 1.9), constraints='in (0, 1.9]')),
-        ('tolerance', c.tolerance, _descriptor(
+        ('tolerance', c.tolerance, descriptor(
             'Lock tolerance on |PR - target|, dimensionless.', float_range=(0.0, 0.5),
             constraints='in (0, 0.5)')),
-        ('lock_samples', c.lock_samples, _descriptor(
+        ('lock_samples', c.lock_samples, descriptor(
             'Consecutive samples within tolerance that make the loop locked.',
             int_range=(1, 1_000_000))),
-        ('lock_average', c.lock_average, _descriptor(
+        ('lock_average', c.lock_average, descriptor(
             'Samples whose mean error the lock test uses (1: every raw sample).',
             int_range=(1, 100_000))),
-        ('power_per_2pi_w', c.power_per_2pi_w, _descriptor(
+        ('power_per_2pi_w', c.power_per_2pi_w, descriptor(
             'Nominal heater power per 2 pi of phase, in W.', float_range=(0.0, 10.0),
             constraints='> 0')),
-        ('p_max_w', c.p_max_w, _descriptor(
+        ('p_max_w', c.p_max_w, descriptor(
             'Heater power range [0, p_max_w], in W; spans at least two periods.',
             float_range=(0.0, 100.0), constraints='>= 2 power_per_2pi_w')),
-        ('heater_resistance_ohm', 500.0, _descriptor(
+        ('heater_resistance_ohm', 500.0, descriptor(
             'Nominal heater resistance, in ohm: the command is V = sqrt(P R).',
             float_range=(0.0, 1e9), constraints='> 0')),
-        ('initial_power_w', 0.0, _descriptor(
+        ('initial_power_w', 0.0, descriptor(
             'Heater power in force before this node ever commanded, in W.',
             float_range=(0.0, 100.0), constraints='<= p_max_w')),
-        ('nominal_dt_s', 1e-3, _descriptor(
+        ('nominal_dt_s', 1e-3, descriptor(
             'Sample period assumed until two sample stamps give it, in s.',
             float_range=(0.0, 3600.0), constraints='> 0')),
-        ('state_every', 1, _descriptor(
+        ('state_every', 1, descriptor(
             'Publish SectionState every n answered samples.', int_range=(1, 1_000_000))),
-        ('autostart', False, _descriptor(
+        ('autostart', False, descriptor(
             'Configure and activate right after start, as a lifecycle manager would.',
             read_only=True)),
     ]
@@ -256,8 +240,8 @@ class SectionController(LifecycleNode):
         self._guard_change_state_service()
         self._parameter_names: list[str] = []
         try:
-            for name, default, descriptor in _parameter_table(self.get_name()):
-                self.declare_parameter(name, default, descriptor)
+            for name, default, parameter_descriptor in _parameter_table(self.get_name()):
+                self.declare_parameter(name, default, parameter_descriptor)
                 self._parameter_names.append(name)
             reason = validation_error(self._values())
             if reason is not None:
