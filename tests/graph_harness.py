@@ -3,11 +3,14 @@
 Everything runs on DDS in the test's private context and ROS domain; a probe
 node listens to states, commands and ground truth (ground truth only to judge
 the result) and can drive heaters that have no controller, answering the
-lockstep samples itself.
+lockstep samples itself. Also where the tests that start ``photonic`` find it
+and the graph configs.
 """
 
 from __future__ import annotations
 
+from pathlib import Path
+import shutil
 from typing import Any, Callable
 
 import numpy as np
@@ -20,6 +23,26 @@ from photonic_mesh.chip import detector_group, make_structure
 from photonic_ros import names, qos
 from photonic_ros.runner import make_executor
 from section_controller_node.section_controller import SectionController
+
+
+CONFIG_DIR = Path(__file__).resolve().parent.parent / 'ros2_ws/src/photonic_cli/config'
+
+
+def photonic() -> str:
+    """Path of the ``photonic`` tool (scripts/env.sh puts it on PATH)."""
+    path = shutil.which('photonic')
+    assert path, 'photonic is not on PATH (source scripts/env.sh)'
+    return path
+
+
+def mvm_config(name: str, folder: Path) -> Path:
+    """Copy ``config/<name>.yaml`` into ``folder``, the orchestrator's bags in folder/bags."""
+    import yaml
+    document = yaml.safe_load((CONFIG_DIR / f'{name}.yaml').read_text())
+    document['orchestrator'].setdefault('parameters', {})['bag_dir'] = str(folder / 'bags')
+    path = folder / f'{name}.yaml'
+    path.write_text(yaml.safe_dump(document, sort_keys=False))
+    return path
 
 
 def _parameters(values: dict[str, Any]) -> list[Parameter]:

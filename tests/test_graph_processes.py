@@ -2,7 +2,6 @@
 
 import os
 import re
-import shutil
 import signal
 import subprocess
 import time
@@ -11,6 +10,7 @@ from pathlib import Path
 import pytest
 from rclpy.node import Node
 
+from graph_harness import CONFIG_DIR, photonic
 from photonic_interfaces.msg import GroundTruth, HeaterCommand, SectionState
 from photonic_mesh.chip import make_structure
 from photonic_ros import names, qos
@@ -18,14 +18,7 @@ from photonic_ros.runner import make_executor
 
 pytestmark = pytest.mark.ros
 
-CONFIG_DIR = Path(__file__).resolve().parent.parent / 'ros2_ws/src/photonic_cli/config'
 MESH4 = (CONFIG_DIR / 'mesh4.yaml').read_text()
-
-
-def photonic() -> str:
-    path = shutil.which('photonic')
-    assert path, 'photonic is not on PATH (source scripts/env.sh)'
-    return path
 
 
 class Recorder(Node):

@@ -7,11 +7,9 @@ products of the paper's Fig. 8, bad products, preemption, cancel.
 """
 
 import math
-import shutil
 import signal
 import subprocess
 import time
-from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
@@ -21,6 +19,7 @@ from action_msgs.msg import GoalStatus
 from rclpy.action import ActionClient
 from rclpy.node import Node
 
+from graph_harness import mvm_config, photonic
 from photonic_interfaces.action import ProgramMesh
 from photonic_interfaces.msg import SectionState
 from photonic_interfaces.srv import MatrixVectorProduct
@@ -33,15 +32,8 @@ from photonic_ros.runner import make_executor
 
 pytestmark = pytest.mark.ros
 
-CONFIG_DIR = Path(__file__).resolve().parent.parent / 'ros2_ws/src/photonic_cli/config'
 PAPER_GATE = mzi_transfer(0.15 * np.pi, 1.8 * np.pi)
 SECTIONS = make_structure('paper').section_ids
-
-
-def photonic() -> str:
-    path = shutil.which('photonic')
-    assert path, 'photonic is not on PATH (source scripts/env.sh)'
-    return path
 
 
 def _stop(process: subprocess.Popen) -> int:
@@ -116,9 +108,7 @@ class Client:
 @pytest.fixture(scope='module')
 def graph(tmp_path_factory):
     tmp = tmp_path_factory.mktemp('orchestrator')
-    config = tmp / 'paper.yaml'
-    config.write_text((CONFIG_DIR / 'paper_mvm.yaml').read_text().replace(
-        'run_name: paper_mvm', f'run_name: paper_mvm\n    bag_dir: {tmp / "bags"}'))
+    config = mvm_config('paper_mvm', tmp)
     log = tmp / 'up.log'
     with open(log, 'wb') as output:
         process = subprocess.Popen([photonic(), 'up', str(config)], stdout=output,

@@ -5,37 +5,32 @@ the same /orchestrator names.
 """
 
 import json
-import shutil
 import subprocess
-from pathlib import Path
 
 import pytest
 
+from graph_harness import mvm_config, photonic
+
 pytestmark = pytest.mark.ros
 
-CONFIG_DIR = Path(__file__).resolve().parent.parent / 'ros2_ws/src/photonic_cli/config'
 
-
-def photonic() -> str:
-    path = shutil.which('photonic')
-    assert path, 'photonic is not on PATH (source scripts/env.sh)'
-    return path
+def run_mvm(name, tmp_path):
+    """Run ``photonic mvm`` on config/<name>.yaml; returns its stdout and JSON report."""
+    report = tmp_path / 'report.json'
+    done = subprocess.run([photonic(), 'mvm', str(mvm_config(name, tmp_path)),
+                           '--report', str(report)], capture_output=True, text=True,
+                          timeout=300)
+    assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
+    return done.stdout, json.loads(report.read_text())
 
 
 def test_photonic_mvm_on_a_4x4_mesh(tmp_path):
-    config = tmp_path / 'mesh4.yaml'
-    config.write_text((CONFIG_DIR / 'mesh4_mvm.yaml').read_text().replace(
-        'run_name: mesh4_mvm', f'run_name: mesh4_mvm\n    bag_dir: {tmp_path / "bags"}'))
-    report = tmp_path / 'report.json'
-    done = subprocess.run([photonic(), 'mvm', str(config), '--report', str(report)],
-                          capture_output=True, text=True, timeout=300)
-    assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
-    results = json.loads(report.read_text())
+    stdout, results = run_mvm('mesh4_mvm', tmp_path)
     assert results['program']['estimated_fidelity_free_output_phases'] > 0.99
     assert len(results['products']) == 8
     assert results['summary']['power_rmse'] < 0.05
     assert results['summary']['phase_bits'] > 5.0
-    assert 'power:' in done.stdout and 'bits' in done.stdout
+    assert 'power:' in stdout and 'bits' in stdout
 
 
 LOCKSTEP_TOPICS = ('/chip/gen_r0/photocurrents', '/chip/mzi_c0_r0/photocurrents',
@@ -49,17 +44,10 @@ def test_photonic_mvm_paper_records_a_bag_both_readers_accept(tmp_path):
     with warnings.catch_warnings():
         warnings.simplefilter('ignore', DeprecationWarning)
         from mcap_ros2.reader import read_ros2_messages
-    bags = tmp_path / 'bags'
-    config = tmp_path / 'paper.yaml'
-    config.write_text((CONFIG_DIR / 'paper_mvm.yaml').read_text().replace(
-        'run_name: paper_mvm', f'run_name: paper_mvm\n    bag_dir: {bags}'))
-    report = tmp_path / 'report.json'
-    done = subprocess.run([photonic(), 'mvm', str(config), '--report', str(report)],
-                          capture_output=True, text=True, timeout=300)
-    assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
-    summary = json.loads(report.read_text())['summary']
+    _, results = run_mvm('paper_mvm', tmp_path)
+    summary = results['summary']
     assert summary['products'] == 9 and summary['power_bits'] > 6.5
-    (bag,) = list(bags.iterdir())
+    (bag,) = list((tmp_path / 'bags').iterdir())
     assert bag.name.endswith('_paper2x2_paper_mvm')
     (mcap_file,) = list(bag.glob('*.mcap'))
     samples = {t: [] for t in LOCKSTEP_TOPICS}
