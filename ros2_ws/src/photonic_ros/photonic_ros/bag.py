@@ -903,7 +903,7 @@ class Recorder(Node):
     ``header.stamp`` if it has a ``std_msgs/Header``, else the receive time.
     Topics whose type cannot be found are skipped with one warning. Topics in
     ``last`` are subscribed one discovery period after every topic in
-    ``first`` is: a publisher
+    ``first`` is subscribed and matched to a publisher: a publisher
     that waits for a subscriber on a ``last`` topic (the chip's
     ``wait_for_observers``) then starts after the recorder hears the others.
     """
@@ -993,8 +993,11 @@ class Recorder(Node):
         if self._first_done:
             for topic, types in deferred:
                 self._subscribe(topic, types)
-        # One discovery period later, so the first topics' matching has settled.
-        self._first_done = self._first <= set(self._recording)
+        # Once every first topic's subscription has matched a publisher, and one
+        # discovery period later, so the publishers' side has matched it too.
+        self._first_done = all(topic in self._recording
+                               and self._recording[topic].get_publisher_count() > 0
+                               for topic in self._first)
 
     def _skip(self, topic: str, reason: str) -> None:
         self._skipped.add(topic)
