@@ -61,6 +61,7 @@ class Graph:
         n_modes, topology = chip.get('n_modes', 2), chip.get('topology', 'clements')
         self.structure = make_structure(kind, n_modes, topology)
         self.driven = dict(driven or {})
+        self.clients: dict[str, Any] = {}  # the probe's service clients, by service name
         chip = {'startup_timeout_s': 20.0, 'lockstep_timeout_s': 5.0, **chip,
                 'expected_sections': [*targets, *self.driven]}
         self.chip = ChipNode(context=context, parameter_overrides=_parameters(chip))

@@ -38,11 +38,14 @@ def graphs(ros_context):
 
 
 def call(graph, spin_until, service_type, name, request, timeout_s=10.0):
-    client = graph.probe.create_client(service_type, name)
+    # One client per service for the whole graph: a client destroyed and made
+    # again for the same service once took over 10 s to see the server (CI).
+    if name not in graph.clients:
+        graph.clients[name] = graph.probe.create_client(service_type, name)
+    client = graph.clients[name]
     assert graph.spin_until(client.service_is_ready, spin_until, timeout_s), f'{name} missing'
     future = client.call_async(request)
     assert graph.spin_until(future.done, spin_until, timeout_s), f'{name} did not answer'
-    graph.probe.destroy_client(client)
     return future.result()
 
 
