@@ -41,6 +41,7 @@ from mcap.records import (Attachment, Channel, Chunk, DataEnd, Footer, Header, M
 from mcap.stream_reader import breakup_chunk, StreamReader
 from mcap.writer import CompressionType, LIBRARY_IDENTIFIER, Writer as McapWriter
 from mcap_ros2._dynamic import _for_each_msgdef, serialize_dynamic
+from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 import yaml
@@ -930,6 +931,7 @@ class Recorder(Node):
         self._recording: dict[str, Any] = {}
         self._skipped: set[str] = set()
         self._failed: set[str] = set()
+        self.lost: dict[str, int] = {}  # topic -> messages the middleware reports lost
         self.get_logger().info(f'recording to {self._writer.directory}')
         self._timer = self.create_timer(discovery_period_s, self._on_timer)
         self._discover()
@@ -1039,8 +1041,14 @@ class Recorder(Node):
             message_class, topic,
             lambda message, topic=topic, stamped=stamped: self._on_message(
                 topic, message, stamped),
-            qos)
+            qos, event_callbacks=SubscriptionEventCallbacks(
+                message_lost=lambda status, topic=topic: self._on_lost(topic, status)))
         self.get_logger().info(f'recording {topic} ({type_name})')
+
+    def _on_lost(self, topic: str, status: Any) -> None:
+        self.lost[topic] = int(status.total_count)
+        self.get_logger().warning(f'{topic}: the middleware reports {status.total_count} '
+                                  'messages lost before they reached the recorder')
 
     def _on_message(self, topic: str, message: Any, stamped: bool) -> None:
         received = time.time_ns()

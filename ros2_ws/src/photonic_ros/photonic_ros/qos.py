@@ -1,8 +1,9 @@
 """QoS profiles of the graph, one place for every node (DESIGN.md conventions).
 
 Lockstep data (photocurrents, receiver readings, heater commands, /clock) is
-reliable so no sample is lost; its depth covers a burst of samples while a
-subscriber is busy. State that late joiners need (section configs) is
+reliable so no sample is lost; its depth (1000 samples, about a second at
+1 kHz) keeps a sample that a busy reader (the recorder) needs sent again
+available for that long. State that late joiners need (section configs) is
 reliable and transient local. Telemetry that may drop (states, ground truth,
 diagnostics) is reliable with a short queue, so a bag records all of it
 while a slow viewer only delays itself.
@@ -10,7 +11,7 @@ while a slow viewer only delays itself.
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-LOCKSTEP = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+LOCKSTEP = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
                       reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.VOLATILE)
 TELEMETRY = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=50,

@@ -149,7 +149,7 @@ def test_qos_yaml_renders_rosbag2_jazzy_offered_profiles():
         'lifespan': {'sec': 1, 'nsec': 5}, 'liveliness': 'automatic',
         'liveliness_lease_duration': {'sec': 9223372036, 'nsec': 854775807},
         'avoid_ros_namespace_conventions': False}
-    assert entry[1]['depth'] == 100
+    assert entry[1]['depth'] == 1000
     assert qos_yaml(qos_yaml(offered)) == qos_yaml(offered)
     assert qos_yaml(None) == '[]'
 
