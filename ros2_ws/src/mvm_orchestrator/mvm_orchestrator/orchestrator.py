@@ -30,6 +30,7 @@ Every wait is an awaited future with a deadline; nothing blocks a callback.
 from __future__ import annotations
 
 from dataclasses import dataclass
+import threading
 import time
 from typing import Any, Awaitable, Callable
 
@@ -154,9 +155,9 @@ class Orchestrator(Node):
         self.programmed: Programmed | None = None
         self._targets: dict[str, tuple[float, int]] = {}
         self._latest_goal: Any = None     # the goal accepted last
-        self._running_goal: Any = None    # the goal whose procedure runs
         self._stop_requested: set[int] = set()
-        self._busy = ''
+        self._busy = ''                   # what holds the mesh now ('' = nothing)
+        self._busy_lock = threading.Lock()
         self._action = ActionServer(
             self, ProgramMesh, '~/program', execute_callback=self._execute_program,
             cancel_callback=lambda _: CancelResponse.ACCEPT,
@@ -174,6 +175,14 @@ class Orchestrator(Node):
         """Use ``executor`` (the one spinning this node) to resolve and wake futures."""
         self._executor = executor
         self.monitor.set_waker(executor.wake)
+
+    def _claim(self, task: str) -> bool:
+        """Take the mesh for ``task`` unless something holds it (callbacks run on threads)."""
+        with self._busy_lock:
+            if self._busy:
+                return False
+            self._busy = task
+            return True
 
     def _param(self, name: str) -> Any:
         return self.get_parameter(name).value
@@ -453,15 +462,14 @@ class Orchestrator(Node):
             self.get_logger().warning(result.message)
             return result
         try:
-            await self._until(lambda: self._running_goal is None and not self._busy, 600.0,
-                              'waiting for the running goal or product to end', goal_handle)
+            while not self._claim('programming'):
+                await self._until(lambda: not self._busy, 600.0,
+                                  'waiting for the running goal or product to end', goal_handle)
         except _Stopped as stop:
             goal_handle.abort()
             result.message = f'{stop} before it started'
             self._stop_requested.discard(id(goal_handle))
             return result
-        self._running_goal = goal_handle
-        self._busy = 'programming'
         timeout = float(goal_handle.request.timeout_s) or float(self._param('lock_timeout_s'))
         feedback = ProgramMesh.Feedback(sections_total=len(self.structure.section_ids))
 
@@ -506,7 +514,6 @@ class Orchestrator(Node):
             self.get_logger().error(f'programming failed: {error}')
         finally:
             self._stop_requested.discard(id(goal_handle))
-            self._running_goal = None
             if self._latest_goal is goal_handle:
                 self._latest_goal = None
             self._busy = ''
@@ -567,9 +574,8 @@ class Orchestrator(Node):
             if self.programmed is None:
                 raise OrchestratorError('nothing is programmed: send a goal to '
                                         f'{self.get_fully_qualified_name()}/program first')
-            if self._busy:
+            if not self._claim('running a product'):
                 raise OrchestratorError(f'busy {self._busy}; try again when it is done')
-            self._busy = 'running a product'
             try:
                 average = int(request.average_samples) or int(self._param('average_samples'))
                 result, reading = await self.multiply(vector, average)
@@ -587,12 +593,11 @@ class Orchestrator(Node):
     async def _on_calibrate(self, request: Trigger.Request, response: Trigger.Response
                             ) -> Trigger.Response:
         programmed = self.programmed
-        if programmed is None or self._busy:
+        if programmed is None or not self._claim('calibrating the receivers'):
             response.success = False
             response.message = ('nothing is programmed' if programmed is None
                                 else f'busy {self._busy}')
             return response
-        self._busy = 'calibrating the receivers'
         try:
             await self._lock(programmed.plan, float(self._param('lock_timeout_s')))
             programmed.receiver_offsets = await self._calibrate_receivers(
