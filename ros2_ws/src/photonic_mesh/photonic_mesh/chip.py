@@ -87,6 +87,7 @@ class ChipStructure:
     detector_ids: tuple[str, ...]
     n_transparent: int
     sections: tuple[SectionWiring, ...]
+    screen_sections: tuple[SectionWiring, ...] = ()
 
     @property
     def heater_ids(self) -> tuple[str, ...]:
@@ -95,16 +96,31 @@ class ChipStructure:
 
     @property
     def section_ids(self) -> tuple[str, ...]:
-        """Ids of all sections (every heater with a local loop)."""
+        """Ids of the sections that lock a PR from the calibration vector (psi, phi, theta)."""
         return tuple(s.section_id for s in self.sections)
+
+    @property
+    def all_sections(self) -> tuple[SectionWiring, ...]:
+        """Every heater with a local loop: the PR sections, then the output screen's."""
+        return self.sections + self.screen_sections
+
+    @property
+    def all_section_ids(self) -> tuple[str, ...]:
+        """Ids of ``all_sections``: what the graph runs one controller for."""
+        return tuple(s.section_id for s in self.all_sections)
+
+    @property
+    def screen_section_ids(self) -> tuple[str, ...]:
+        """Ids of the output screen's sections, ``out_r<m+1>_delta`` locking ``rx_r<m>``."""
+        return tuple(s.section_id for s in self.screen_sections)
 
     def section(self, section_id: str) -> SectionWiring:
         """Return the wiring of one section; ``ValueError`` naming the valid ids."""
-        for wiring in self.sections:
+        for wiring in self.all_sections:
             if wiring.section_id == section_id:
                 return wiring
         raise ValueError(f'no section {section_id!r} on this chip; sections are '
-                         f'{", ".join(self.section_ids)}')
+                         f'{", ".join(self.all_section_ids)}')
 
     @property
     def output_detectors(self) -> tuple[str, ...]:
@@ -178,10 +194,18 @@ def chip_structure(layout: MeshLayout, input_stage: str = 'modulators',
                                       (b2, c1, c2)))
         last_on_mode[site.row], last_on_mode[site.row + 1] = c1, c2
     n_transparent = len(ids)
+    screen = []
     for m in range(n_modes - 1):
+        gp, gm = len(ids), len(ids) + 1
         ids += [f'rx_r{m}_{k}' for k in ('gp', 'gm', 'hp', 'hm')]
+        if output_screen:
+            # Heater m+1 moves chi_m = arg y_m - arg y_{m+1} by +delta_{m+1};
+            # out_r0_delta stays off, the outputs' common phase.
+            heater = f'out_r{m + 1}_delta'
+            screen.append(SectionWiring(heater, 'screen', heater_index[heater], gp, (gp, gm),
+                                        (last_on_mode[m], last_on_mode[m + 1])))
     return ChipStructure(layout, input_stage, tuple(heaters), tuple(ids), n_transparent,
-                         tuple(sections))
+                         tuple(sections), tuple(screen))
 
 
 def paper_structure() -> ChipStructure:

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .chip import Chip
+from .chip import Chip, SectionWiring
 from .control import ControllerConfig, Measurement, SectionBank
 from .mesh import decompose
 from .metrics import fidelity, fidelity_free_output_phases
@@ -34,25 +34,31 @@ def measure_dark_currents(chip: Chip, samples: int, dt: float,
 
 
 class ClosedLoop:
-    """A chip and a bank of section loops, stepped one sample at a time."""
+    """A chip and a bank of section loops, stepped one sample at a time.
+
+    ``sections`` defaults to the chip's PR sections; pass
+    ``chip.structure.all_sections`` to run the output screen's loops too.
+    """
 
     def __init__(self, chip: Chip, config: ControllerConfig, dark_samples: int = 16,
-                 dt: float = 1e-3) -> None:
+                 dt: float = 1e-3, sections: tuple[SectionWiring, ...] | None = None
+                 ) -> None:
         self.chip = chip
         self.dt = dt
-        self.bank = SectionBank(config, len(chip.sections))
-        self.measurement = Measurement(chip.sections)
-        self._heater_of_section = np.array([s.heater for s in chip.sections], dtype=np.int64)
+        self.sections = chip.sections if sections is None else tuple(sections)
+        self.bank = SectionBank(config, len(self.sections))
+        self.measurement = Measurement(self.sections)
+        self._heater_of_section = np.array([s.heater for s in self.sections], dtype=np.int64)
         self.voltages = np.zeros(len(chip.heaters))
         self.dark = (measure_dark_currents(chip, dark_samples, dt)
                      if dark_samples else np.zeros(len(chip.detector_ids)))
         self.ticks = 0
-        self.last_pr = np.full(len(chip.sections), np.nan)
+        self.last_pr = np.full(len(self.sections), np.nan)
 
     @property
     def section_ids(self) -> list[str]:
         """Section ids in bank order."""
-        return [s.section_id for s in self.chip.sections]
+        return [s.section_id for s in self.sections]
 
     def set_plan(self, targets: dict[str, tuple[float, int]]) -> None:
         """Targets ``{section_id: (pr, slope)}`` for every section of the chip."""
@@ -79,14 +85,14 @@ class ClosedLoop:
         return pr
 
     def run_until_locked(self, max_ticks: int) -> int | None:
-        """Tick until every section is settled; return the tick count, or None.
+        """Tick until every active section is settled; return the tick count, or None.
 
         Settled means locked, or saturated at the extremum nearest an
-        unreachable target.
+        unreachable target; held (inactive) sections do not count.
         """
         for _ in range(max_ticks):
             self.tick()
-            if np.all(self.bank.settled):
+            if np.all(self.bank.settled | ~self.bank.active):
                 return self.ticks
         return None
 

@@ -87,10 +87,12 @@ class Measurement:
         kinds = np.array([w.kind for w in wiring])
         self._sensor = np.array([w.sensor for w in wiring], dtype=np.int64)
         self._total = np.array([w.total for w in wiring], dtype=np.int64).reshape(-1, 2)
-        self._phi = kinds == 'phi'
+        # A screen section's sinusoid has a phi section's amplitude (SectionWiring).
+        self._phi = (kinds == 'phi') | (kinds == 'screen')
         self._theta = kinds == 'theta'
         first = [w.amplitude_detectors[0] if w.amplitude_detectors else 0 for w in wiring]
-        second = [w.amplitude_detectors[1] if w.kind == 'phi' else 0 for w in wiring]
+        second = [w.amplitude_detectors[1] if w.kind in ('phi', 'screen') else 0
+                  for w in wiring]
         self._amp = np.array([first, second], dtype=np.int64).T.reshape(-1, 2)
 
     def __call__(self, currents: ArrayLike, dark: ArrayLike) -> tuple[FloatArray, FloatArray]:

@@ -13,7 +13,22 @@ photocurrents, receiver diode currents, section PRs), never on ground truth:
 - a matrix estimate from the sections' measured PRs and slopes: each
   section's phase is solved from its PR given the light the calibration
   vector brings it through the already solved upstream sections (ideal
-  couplers assumed), which gives the fidelity the chip itself reports.
+  couplers assumed), which gives the fidelity the chip itself reports;
+- the output phase screen: a screen section locks the receiver ratio
+  ``g+ / (g+ + g-) = 1/2 + A sin(raw chi)`` (``A`` from the two outputs'
+  powers), so a wanted raw receiver phase is a ``(PR, slope)`` like any
+  other section's target.
+
+Output phase reference of a mesh chip: its receivers sit behind the screen,
+so a reading is ``chi_m + (delta_m - delta_{m+1}) + hybrid offset``, and
+neither the screen heaters' offsets nor the hybrids' are observable from
+the chip. The receivers are calibrated with the screen heaters off, on the
+locked mesh whose ``chi`` before the screen is known from its model (the
+mesh analogue of Supplement 1); the offset then holds the hybrid's phase
+and the screen's phase at zero drive, which defines the chip's output
+reference. Programming the screen sets every relative output phase of U
+against that reference: the chip implements ``D_0 U`` with ``D_0`` the
+(unobservable, fixed) screen phases at zero drive.
 """
 
 from __future__ import annotations
@@ -120,6 +135,40 @@ def output_vector(ratios: ArrayLike, chi: ArrayLike, reference: ArrayLike | None
         k = int(np.argmax(np.abs(ref)))
         y = y * np.exp(1j * (np.angle(ref[k]) - phase[k]))
     return y
+
+
+def receiver_amplitudes(powers: ArrayLike) -> FloatArray:
+    """Amplitude ``A_m = sqrt(P_m P_{m+1}) / (P_m + P_{m+1})`` of each receiver's ratio."""
+    p = np.clip(np.asarray(powers, dtype=float), 0.0, None)
+    total = p[:-1] + p[1:]
+    return np.sqrt(p[:-1] * p[1:]) / np.where(total > 0, total, 1.0)
+
+
+def screen_setpoints(raw_chi: ArrayLike, amplitudes: ArrayLike
+                     ) -> list[tuple[float, int]]:
+    """``(PR, slope)`` of each screen section for wanted raw receiver phases (rad).
+
+    ``PR = 1/2 + A sin(chi)``; heater ``out_r<m+1>_delta`` raises ``chi_m``,
+    so ``dPR/dP`` has the sign of ``cos(chi)``, which picks ``chi`` out of
+    the two phases with that PR.
+    """
+    chi = np.asarray(raw_chi, dtype=float)
+    amplitude = np.asarray(amplitudes, dtype=float)
+    if chi.shape != amplitude.shape:
+        raise ValueError(f'{chi.size} phases but {amplitude.size} amplitudes')
+    prs = np.clip(0.5 + amplitude * np.sin(chi), 0.0, 1.0)
+    return [(float(pr), 1 if np.cos(c) >= 0 else -1) for pr, c in zip(prs, chi)]
+
+
+def with_output_phases(mesh: ArrayLike, vector: ArrayLike, chi: ArrayLike) -> ComplexArray:
+    """``D mesh`` with the screen ``D`` that gives ``mesh @ vector`` the relative phases ``chi``.
+
+    Output 0 keeps its phase (the common phase is not measurable).
+    """
+    m = np.asarray(mesh, dtype=complex)
+    before = relative_phases(m @ check_vector(vector, m.shape[0], 'vector'))
+    delta = np.concatenate([[0.0], np.cumsum(np.asarray(chi, dtype=float) - before)])
+    return np.exp(-1j * delta)[:, None] * m
 
 
 @dataclass(frozen=True)

@@ -5,6 +5,7 @@ import pytest
 
 from photonic_mesh.chip import Chip
 from photonic_mesh.closed_loop import measure_dark_currents
+from photonic_mesh.control import Measurement
 from photonic_mesh.mesh import decompose, mesh_layout, MeshPhases, propagate
 from photonic_mesh.mzi import mzi_transfer, phase_detector_chi, receiver_chi
 from photonic_mesh.profiles import get_profile, IDEAL, PAPER
@@ -215,3 +216,41 @@ def test_programmed_phases_on_ideal_chip_give_the_target_unitary():
     wanted[chip._screen] = phases.output_phases
     chip.step(_voltages_for_phases(chip, wanted), 1e-3)
     np.testing.assert_allclose(chip.truth().unitary, target, atol=1e-9)
+
+
+def test_screen_sections_read_their_receiver_and_the_outputs():
+    structure = Chip.mesh(4, 'clements', IDEAL, np.random.default_rng(0)).structure
+    assert structure.screen_section_ids == ('out_r1_delta', 'out_r2_delta', 'out_r3_delta')
+    assert structure.all_section_ids[-3:] == structure.screen_section_ids
+    assert not set(structure.section_ids) & set(structure.screen_section_ids)
+    ids = structure.detector_ids
+    outputs = structure.output_detectors
+    for m, wiring in enumerate(structure.screen_sections):
+        assert structure.heater_ids[wiring.heater] == f'out_r{m + 1}_delta'
+        assert ids[wiring.sensor] == f'rx_r{m}_gp'
+        assert [ids[i] for i in wiring.total] == [f'rx_r{m}_gp', f'rx_r{m}_gm']
+        assert [ids[i] for i in wiring.amplitude_detectors] == [outputs[m], outputs[m + 1]]
+    assert structure.section('out_r2_delta').kind == 'screen'
+    assert Chip.paper(IDEAL, np.random.default_rng(0)).structure.screen_sections == ()
+
+
+def test_screen_ratio_is_a_sinusoid_of_the_screen_heater():
+    """g+/(g+ + g-) = 1/2 + A sin(raw chi) and rises with heater out_r1_delta near chi = 0."""
+    chip = Chip.mesh(2, 'clements', IDEAL, np.random.default_rng(1))
+    chip.set_input_vector([1, 0])
+    wiring = chip.structure.screen_sections[0]
+    heater = wiring.heater
+    volts = np.zeros(len(chip.heaters))
+    measure = Measurement((wiring,))
+    dark = np.zeros(len(chip.detector_ids))
+    raws = []
+    for power in np.linspace(0, 0.05, 7):
+        volts[heater] = np.sqrt(power * chip._resistance[heater])
+        currents = chip.step(volts, 1e-3)
+        pr, amplitude = measure(currents, dark)
+        gp, gm, hp, hm = (currents[chip.detector_ids.index(f'rx_r0_{d}')]
+                          for d in ('gp', 'gm', 'hp', 'hm'))
+        raw = receiver_chi(gp, gm, hp, hm)
+        assert pr[0] == pytest.approx(0.5 + amplitude[0] * np.sin(raw), abs=1e-9)
+        raws.append(raw)
+    assert np.all(np.diff(np.unwrap(raws)) > 0)

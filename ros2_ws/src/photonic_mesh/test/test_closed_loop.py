@@ -7,9 +7,13 @@ from scipy.stats import unitary_group
 from photonic_mesh.chip import Chip
 from photonic_mesh.closed_loop import ClosedLoop, lock_mesh
 from photonic_mesh.control import ControllerConfig
-from photonic_mesh.metrics import fidelity
-from photonic_mesh.mzi import mzi_transfer
+from photonic_mesh.mesh import decompose
+from photonic_mesh.metrics import fidelity, fidelity_free_output_phases
+from photonic_mesh.mvm import (known_receiver_chi, receiver_amplitudes, receiver_offsets,
+                               relative_phases, screen_setpoints)
+from photonic_mesh.mzi import mzi_transfer, receiver_chi
 from photonic_mesh.profiles import IDEAL, PAPER
+from photonic_mesh.programming import choose_calibration_vector, plan_targets
 
 PAPER_GATE = mzi_transfer(0.15 * np.pi, 1.8 * np.pi)
 
@@ -108,3 +112,61 @@ def test_plan_must_cover_every_section():
     loop = ClosedLoop(chip, ControllerConfig())
     with pytest.raises(ValueError, match='no target for sections'):
         loop.set_plan({'gen_r0_psi': (0.5, 1)})
+
+
+def _receiver_chi(chip, currents):
+    """Raw receiver phases (Eq. 4) from one sample's currents."""
+    ids = chip.detector_ids
+    quads = [[currents[ids.index(f'{r}_{d}')] for r in chip.structure.receiver_ids]
+             for d in ('gp', 'gm', 'hp', 'hm')]
+    return receiver_chi(*quads)
+
+
+@pytest.mark.parametrize('profile', [IDEAL, PAPER], ids=lambda p: p.name)
+@pytest.mark.parametrize('n_modes,seed', [(4, 4), (6, 1)])
+def test_output_screen_sets_the_full_unitary_against_the_zero_drive_reference(
+        profile, n_modes, seed):
+    """Mesh locked, receivers calibrated with the screen off, screen locked on them.
+
+    The chip then implements ``D_0 U``, ``D_0`` the screen's phases at zero
+    drive during the calibration (ground truth, read here only to check).
+    """
+    rng = np.random.default_rng(seed)
+    target = unitary_group.rvs(n_modes, random_state=seed)
+    chip = Chip.mesh(n_modes, 'clements', profile, rng)
+    phases = decompose(target, 'clements')
+    choice = choose_calibration_vector(phases, rng)
+    plan = plan_targets(phases, choice.vector)
+    chip.set_input_vector(plan.calibration_vector)
+    config = ControllerConfig(lock_average=1 if profile is IDEAL else 10)
+    structure = chip.structure
+    loop = ClosedLoop(chip, config, sections=structure.all_sections)
+    screen = np.isin(loop.section_ids, structure.screen_section_ids)
+    targets = {t.section_id: (t.target_pr, t.slope) for t in plan.targets}
+    loop.set_plan({**targets, **{s: (0.5, 1) for s in structure.screen_section_ids}})
+    loop.set_powers(np.where(screen, 0.0, rng.uniform(0, config.p_max_w, screen.size)))
+    loop.bank.active[:] = ~screen
+    assert loop.run_until_locked(3000) is not None
+    # Calibration: screen off, chi before the screen known from the plan.
+    readings = [_receiver_chi(chip, chip.step(loop.voltages, loop.dt)) for _ in range(100)]
+    at_calibration = chip.truth()
+    reference = at_calibration.heater_phases[[chip.heater_ids.index(f'out_r{m}_delta')
+                                              for m in range(n_modes)]]
+    d0 = np.exp(-1j * reference)
+    known = known_receiver_chi(phases, plan.calibration_vector)
+    offsets = receiver_offsets(np.array(readings), known)
+    wanted = relative_phases(target @ plan.calibration_vector) + offsets
+    amplitudes = receiver_amplitudes(np.abs(target @ plan.calibration_vector) ** 2)
+    setpoints = dict(zip(structure.screen_section_ids, screen_setpoints(wanted, amplitudes)))
+    loop.set_plan({**targets, **setpoints})
+    loop.bank.active[:] = True
+    assert loop.run_until_locked(3000) is not None
+    for _ in range(50):
+        loop.tick()
+    truth = chip.truth()
+    with_phases = fidelity(target, np.conj(d0)[:, None] * truth.unitary)
+    free = fidelity_free_output_phases(target, truth.unitary)
+    assert free - with_phases < (1e-6 if profile is IDEAL else 5e-3)
+    assert with_phases > (1 - 1e-6 if profile is IDEAL else 0.98)
+    # Before the screen loop, against the same reference, the output phases were off.
+    assert fidelity(target, np.conj(d0)[:, None] * at_calibration.unitary) < 0.9

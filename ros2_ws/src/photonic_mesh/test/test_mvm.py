@@ -11,8 +11,9 @@ from photonic_mesh.metrics import fidelity, fidelity_free_output_phases
 from photonic_mesh.mvm import (circular_mean, estimated_unitary, expected_output,
                                generator_setting, generator_vector, known_receiver_chi,
                                output_vector, PAPER_MVM_INPUTS, phases_from_prs,
-                               power_ratios, product_result, receiver_offsets,
-                               relative_phases)
+                               power_ratios, product_result, receiver_amplitudes,
+                               receiver_offsets, relative_phases, screen_setpoints,
+                               with_output_phases)
 from photonic_mesh.mzi import mzi_transfer
 from photonic_mesh.programming import plan_targets
 import pytest
@@ -133,3 +134,30 @@ def test_phases_from_prs_see_a_pr_error() -> None:
     worse = estimated_unitary(phases.layout, x, prs, slopes)
     assert 0.99 < fidelity(PAPER_T, worse) < 1.0 - 1e-6
     assert np.allclose(mesh_unitary(phases), PAPER_T, atol=1e-9)
+
+
+@pytest.mark.parametrize('chi', np.linspace(-np.pi + 0.01, np.pi, 17))
+def test_screen_setpoint_picks_the_phase_by_its_slope(chi: float) -> None:
+    # PR(x) = 1/2 + A sin(x): the setpoint's PR and slope sign single out x = chi.
+    amplitude = 0.3
+    [(pr, slope)] = screen_setpoints([chi], [amplitude])
+    grid = np.linspace(-np.pi, np.pi, 20001)
+    pr_grid = 0.5 + amplitude * np.sin(grid)
+    on_slope = np.sign(np.cos(grid)) == slope
+    best = grid[on_slope][np.argmin(np.abs(pr_grid[on_slope] - pr))]
+    assert abs(np.angle(np.exp(1j * (best - chi)))) < 1e-3
+
+
+def test_receiver_amplitudes_are_half_for_equal_powers_and_zero_when_dark() -> None:
+    assert np.allclose(receiver_amplitudes([1.0, 1.0, 0.0, 4.0]), [0.5, 0.0, 0.0])
+    assert receiver_amplitudes([1.0, 4.0])[0] == pytest.approx(2.0 / 5.0)
+
+
+def test_with_output_phases_gives_the_wanted_relative_phases() -> None:
+    u = unitary_group.rvs(5, random_state=3)
+    x = np.exp(1j * np.arange(5)) / np.sqrt(5)
+    wanted = np.array([0.3, -1.2, 2.0, 3.1])
+    v = with_output_phases(u, x, wanted)
+    assert np.allclose(np.angle(np.exp(1j * (relative_phases(v @ x) - wanted))), 0, atol=1e-12)
+    assert np.allclose(np.abs(v), np.abs(u))
+    assert np.allclose(v[0], u[0])
