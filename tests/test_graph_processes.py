@@ -36,6 +36,10 @@ class Recorder(Node):
             self.create_subscription(SectionState, names.section_state(section_id),
                                      self._on_state, qos.TELEMETRY)
 
+    def count(self):
+        """Commands recorded so far."""
+        return sum(len(v) for v in self.commands.values())
+
     def connected(self):
         """Every section's command publisher is matched."""
         return all(self.count_publishers(names.heater_command(s)) >= 1
@@ -61,7 +65,12 @@ def start_up(config: Path, log: Path, *extra: str) -> subprocess.Popen:
 
 
 def spin_while_running(executor, process, timeout_s, recorder=None):
-    """Spin until ``process`` exits; a recorder starts observing once connected."""
+    """Spin until ``process`` exits, then take what is still queued.
+
+    A recorder starts observing once connected. Readings delivered before
+    the graph stopped stay in the readers' queues: a loaded test process
+    takes them after the exit, until a spin brings nothing new.
+    """
     deadline = time.monotonic() + timeout_s
     while process.poll() is None:
         if recorder is not None and not recorder.observing and recorder.connected():
@@ -70,6 +79,12 @@ def spin_while_running(executor, process, timeout_s, recorder=None):
             _reap(process)
             pytest.fail(f'photonic up did not finish within {timeout_s} s')
         executor.spin_once(timeout_sec=0.05)
+    if recorder is not None:
+        drain_deadline = time.monotonic() + 10.0
+        count = -1
+        while count != recorder.count() and time.monotonic() < drain_deadline:
+            count = recorder.count()
+            executor.spin_once(timeout_sec=0.2)
 
 
 def test_4x4_mesh_locks_hosted_and_as_processes_to_the_same_commands(

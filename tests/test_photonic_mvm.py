@@ -27,6 +27,14 @@ def run_mvm(name, tmp_path):
 def test_photonic_mvm_on_a_4x4_mesh(tmp_path):
     stdout, results = run_mvm('mesh4_mvm', tmp_path)
     assert results['program']['estimated_fidelity_free_output_phases'] > 0.99
+    assert 'then the output screen (3 loops)' in results['program']['message']
+    # Ground truth (the report's evaluation only): the screen sets the output
+    # phases against the calibration's screen-off reference, so the fidelity
+    # with output phases is close to the one with them free.
+    truth = results['ground_truth']
+    assert truth['fidelity_free_output_phases'] > 0.99
+    assert truth['fidelity'] > 0.98
+    assert truth['reference_sample'] <= results['program']['calibration_sample']
     assert len(results['products']) == 8
     assert results['summary']['power_rmse'] < 0.05
     assert results['summary']['phase_bits'] > 5.0
@@ -39,16 +47,36 @@ LOCKSTEP_TOPICS = ('/chip/gen_r0/photocurrents', '/chip/mzi_c0_r0/photocurrents'
 
 
 def test_photonic_mvm_paper_records_a_bag_both_readers_accept(tmp_path):
-    import warnings
     from rosbags.highlevel import AnyReader
-    with warnings.catch_warnings():
-        warnings.simplefilter('ignore', DeprecationWarning)
-        from mcap_ros2.reader import read_ros2_messages
     _, results = run_mvm('paper_mvm', tmp_path)
     summary = results['summary']
     assert summary['products'] == 9 and summary['power_bits'] > 6.5
     (bag,) = list((tmp_path / 'bags').iterdir())
     assert bag.name.endswith('_paper2x2_paper_mvm')
+    rosbags_counts, mcap_counts, samples = _read_both(bag)
+    assert rosbags_counts == mcap_counts
+    with AnyReader([bag]) as reader:
+        truth = [c for c in reader.connections if c.topic == '/chip/ground_truth']
+        first = next(reader.messages(connections=truth))
+        decoded = reader.deserialize(first[2], first[0].msgtype)
+        assert decoded.n_modes == 2 and len(decoded.unitary_real) == 4
+    for topic, values in samples.items():
+        # Every sample from 0 to the end, once: the chip waited for the recorder,
+        # which subscribes to the ground truth after every other topic.
+        assert values and min(values) == 0, (topic, min(values))
+        assert sorted(values) == list(range(max(values) + 1)), (
+            f'{topic}: {max(values) + 1 - len(set(values))} samples missing')
+    last = max(max(v) for v in samples.values())
+    assert all(max(v) >= last - 1 for v in samples.values())
+
+
+def _read_both(bag):
+    """Counts per topic from rosbags and mcap_ros2, and the lockstep topics' samples."""
+    import warnings
+    from rosbags.highlevel import AnyReader
+    with warnings.catch_warnings():
+        warnings.simplefilter('ignore', DeprecationWarning)
+        from mcap_ros2.reader import read_ros2_messages
     (mcap_file,) = list(bag.glob('*.mcap'))
     samples = {t: [] for t in LOCKSTEP_TOPICS}
     mcap_counts = {}
@@ -58,17 +86,49 @@ def test_photonic_mvm_paper_records_a_bag_both_readers_accept(tmp_path):
         if topic in samples:
             samples[topic].append(message.ros_msg.sample)
     with AnyReader([bag]) as reader:
-        rosbags_counts = {c.topic: c.msgcount for c in reader.connections}
-        truth = [c for c in reader.connections if c.topic == '/chip/ground_truth']
-        first = next(reader.messages(connections=truth))
-        decoded = reader.deserialize(first[2], first[0].msgtype)
-        assert decoded.n_modes == 2 and len(decoded.unitary_real) == 4
-    assert {t: n for t, n in rosbags_counts.items() if n} == mcap_counts
+        rosbags_counts = {c.topic: c.msgcount for c in reader.connections if c.msgcount}
+    return rosbags_counts, mcap_counts, samples
+
+
+def test_a_recorder_killed_mid_run_leaves_a_readable_bag(tmp_path, fastdds_shm_cleanup):
+    """SIGKILL the orchestrator (its recorder with it) while it records; recover the bag."""
+    import os
+    import re
+    import signal
+    import time
+    from photonic_ros.bag import recover
+    log = tmp_path / 'up.log'
+    with open(log, 'wb') as output:
+        process = subprocess.Popen([photonic(), 'up', str(mvm_config('paper_mvm', tmp_path))],
+                                   stdout=output, stderr=subprocess.STDOUT,
+                                   stdin=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 120
+        pid = None
+        while True:
+            assert process.poll() is None, log.read_text()[-3000:]
+            assert time.monotonic() < deadline, 'no bag of 2 MB within 120 s'
+            found = re.search(r'started orchestrator \(pid (\d+)\)', log.read_text())
+            pid = int(found.group(1)) if found else None
+            files = list((tmp_path / 'bags').glob('*/*.mcap'))
+            if pid and files and files[0].stat().st_size > 2_000_000:
+                break
+            try:
+                process.wait(0.2)  # returns early only if photonic up ended: asserted above
+            except subprocess.TimeoutExpired:
+                pass
+        os.kill(pid, signal.SIGKILL)
+        process.wait(60)
+    finally:
+        if process.poll() is None:
+            process.send_signal(signal.SIGINT)
+            process.wait(60)
+    text = log.read_text()
+    assert process.returncode == 1 and 'orchestrator (exit -9) stopped' in text, text[-3000:]
+    (bag,) = list((tmp_path / 'bags').iterdir())
+    report = recover(bag)
+    rosbags_counts, mcap_counts, samples = _read_both(bag)
+    assert rosbags_counts == mcap_counts and sum(mcap_counts.values()) > 1000
+    assert sum(mcap_counts.values()) == report.message_count
     for topic, values in samples.items():
-        # Every sample from 0 to the end, once: the chip waited for the recorder,
-        # which subscribes to the ground truth after every other topic.
-        assert values and min(values) == 0, (topic, min(values))
-        assert sorted(values) == list(range(max(values) + 1)), (
-            f'{topic}: {max(values) + 1 - len(set(values))} samples missing')
-    last = max(max(v) for v in samples.values())
-    assert all(max(v) >= last - 1 for v in samples.values())
+        assert values and sorted(values) == list(range(max(values) + 1)), topic

@@ -13,6 +13,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/SectionConfig.msg"
   "msg/GroundTruth.msg"
   "srv/SetTarget.srv"
+  "srv/SetPower.srv"
   "srv/SetInputVector.srv"
   "srv/InjectDisturbance.srv"
   "srv/MatrixVectorProduct.srv"

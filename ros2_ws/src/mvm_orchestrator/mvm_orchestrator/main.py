@@ -75,7 +75,7 @@ def _recorders(node: Orchestrator) -> list[Recorder]:
     structure = node.structure
     first = [names.photocurrents(g) for g in structure.detector_groups() if g != 'receivers']
     first += [names.RECEIVERS] if structure.receiver_ids else []
-    for section_id in structure.section_ids:
+    for section_id in structure.all_section_ids:
         first += [names.heater_command(section_id), names.section_state(section_id),
                   names.section_config(section_id)]
     # Keep all: DDS buffers while Python writes, so a busy recorder lags but loses

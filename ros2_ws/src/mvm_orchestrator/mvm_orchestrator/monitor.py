@@ -58,7 +58,7 @@ class MeshMonitor(Node):
         self._wake: Callable[[], None] = lambda: None
         self.states: dict[str, SectionState] = {}
         self._prs: dict[str, deque[float]] = {s: deque(maxlen=pr_window)
-                                              for s in structure.section_ids}
+                                              for s in structure.all_section_ids}
         self.latest_sample = -1
         self.latest_stamp_ns = 0
         self.sample_period_s = 0.0
@@ -72,7 +72,7 @@ class MeshMonitor(Node):
         self.dark_count = 0
         self._collections: list[_Collection] = []
         self._waiters: list[tuple[Callable[[], bool], Future]] = []
-        for section_id in structure.section_ids:
+        for section_id in structure.all_section_ids:
             self.create_subscription(
                 SectionState, names.section_state(section_id),
                 lambda msg, s=section_id: self._on_state(s, msg), qos.TELEMETRY)

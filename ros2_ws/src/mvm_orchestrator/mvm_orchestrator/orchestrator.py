@@ -19,10 +19,15 @@ Interfaces (all under ``/orchestrator``):
 Receiver calibration (DESIGN.md, Supplement 1): on the paper chip the psi
 loop makes ``[1, 0]`` (PR(A) = 1, the extremum) and the theta loop locks
 PR(C) = 1/2, where ``chi_C`` can only be 0; the offset is the circular mean
-of the readings. A mesh chip's receivers sit behind the output phase
-screen, whose phases are unknown, so there the readings of the calibration
-vector itself are taken as ``chi`` of ``U x_cal``: later products' phases
-are then measured relative to it (output phases free).
+of the readings. On a mesh chip the receivers sit behind the output phase
+screen: with the screen heaters off (``set_power`` 0) and the mesh locked,
+``chi`` before the screen is known from the locked sections' model, and the
+offset (hybrid phase plus the screen's phase at zero drive, which the chip
+cannot tell apart: its output reference, see photonic_mesh.mvm) is the
+circular mean of measured minus known. Then the screen's loops lock every
+receiver to ``chi(U x_cal)`` plus its offset, and one correction pass takes
+the residual from the full Eq. 4 reading: the full U, output phases
+included, is set against that reference.
 
 Every wait is an awaited future with a deadline; nothing blocks a callback.
 """
@@ -38,14 +43,15 @@ from lifecycle_msgs.msg import State, Transition
 from lifecycle_msgs.srv import ChangeState, GetState
 import numpy as np
 from photonic_interfaces.action import ProgramMesh
-from photonic_interfaces.srv import MatrixVectorProduct, SetInputVector, SetTarget
+from photonic_interfaces.srv import MatrixVectorProduct, SetInputVector, SetPower, SetTarget
 from photonic_mesh.chip import make_structure
 from photonic_mesh.mesh import decompose, MeshPhases
-from photonic_mesh.metrics import fidelity, fidelity_free_output_phases
+from photonic_mesh.metrics import fidelity, fidelity_free_output_phases, wrap_phase
 from photonic_mesh.mvm import (estimated_unitary, generator_setting, generator_vector,
                                known_receiver_chi, PAPER_CALIBRATION, power_ratios,
-                               product_result, ProductResult, receiver_offsets,
-                               relative_phases)
+                               product_result, ProductResult, receiver_amplitudes,
+                               receiver_offsets, relative_phases, screen_setpoints,
+                               with_output_phases)
 from photonic_mesh.mzi import receiver_chi
 from photonic_mesh.programming import choose_calibration_vector, plan_targets, ProgrammingPlan
 from photonic_mesh.validation import check_unitary, check_vector
@@ -62,6 +68,7 @@ from .monitor import MeshMonitor, Reading
 
 PSI = 'gen_r0_psi'
 WAIT_SLICE_S = 0.2
+CALL_ATTEMPTS = 3
 
 
 class OrchestratorError(Exception):
@@ -81,6 +88,8 @@ class Programmed:
     plan: ProgrammingPlan
     receiver_offsets: np.ndarray
     locked_sample: int
+    screen_targets: dict[str, tuple[float, int]]
+    calibration_sample: int
 
 
 def _parameter_table() -> list[tuple[str, Any, Any]]:
@@ -137,8 +146,13 @@ class Orchestrator(Node):
         self.monitor = MeshMonitor(self.structure, context=self.context)
         self._group = ReentrantCallbackGroup()
         self._executor: Executor | None = None
-        sections = self.structure.section_ids
-        self._mesh_sections = tuple(s for s in sections if s != PSI)
+        sections = self.structure.all_section_ids
+        self._pr_sections = self.structure.section_ids
+        self._mesh_sections = tuple(s for s in self._pr_sections if s != PSI)
+        self._screen = self.structure.screen_section_ids
+        self._set_power = {s: self.create_client(SetPower, names.set_power(s),
+                                                 callback_group=self._group)
+                           for s in self._screen}
         self._set_target = {s: self.create_client(SetTarget, names.set_target(s),
                                                   callback_group=self._group)
                             for s in sections}
@@ -242,11 +256,27 @@ class Orchestrator(Node):
         finally:
             waiter.cancel()
 
-    async def _call(self, client: Any, request: Any, what: str) -> Any:
+    async def _call(self, client: Any, request: Any, what: str, retry: bool = True) -> Any:
+        """Call a service within ``service_timeout_s``, resending an idempotent request.
+
+        Under load a server's response can be lost while the middleware
+        still matches the client's reply reader ("failed to send response");
+        a request that is safe to repeat is sent again, up to three times in
+        the time limit.
+        """
         timeout = float(self._param('service_timeout_s'))
         await self._until(client.service_is_ready, timeout,
                           f'{what}: service {client.srv_name} not available')
-        return await self._deadline_future(client.call_async(request), timeout, what)
+        attempts = CALL_ATTEMPTS if retry else 1
+        for _ in range(attempts - 1):
+            future = client.call_async(request)
+            try:
+                return await self._deadline_future(future, timeout / attempts, what)
+            except TimeoutError:
+                client.remove_pending_request(future)
+                self.get_logger().warning(f'{what}: no answer yet, sending it again')
+        return await self._deadline_future(client.call_async(request), timeout / attempts,
+                                           what)
 
     async def _gather(self, awaitables: list[Awaitable[Any]]) -> list[Any]:
         return [await a for a in awaitables]
@@ -271,6 +301,15 @@ class Orchestrator(Node):
                 raise OrchestratorError(f'{section_id} refused its target: {response.message}')
         self._targets.update(targets)
 
+    async def _screen_off(self) -> None:
+        """Open the screen's loops and turn its heaters off (the output reference)."""
+        await self._set_active(self._screen, False)
+        futures = [self._call(self._set_power[s], SetPower.Request(power_w=0.0),
+                              f'set_power of {s}') for s in self._screen]
+        for section_id, response in zip(self._screen, await self._gather(futures)):
+            if not response.success:
+                raise OrchestratorError(f'{section_id} refused power 0: {response.message}')
+
     async def _set_active(self, sections: tuple[str, ...], active: bool) -> None:
         verb = 'activate' if active else 'deactivate'
         transition = Transition.TRANSITION_ACTIVATE if active else Transition.TRANSITION_DEACTIVATE
@@ -281,7 +320,7 @@ class Orchestrator(Node):
         todo = [s for s, r in zip(sections, current) if r.current_state.id != wanted]
         futures = [self._call(self._change_state[s],
                               ChangeState.Request(transition=Transition(id=transition)),
-                              f'{verb} {s}') for s in todo]
+                              f'{verb} {s}', retry=False) for s in todo]
         for section_id, response in zip(todo, await self._gather(futures)):
             if not response.success:
                 raise OrchestratorError(f'{section_id} did not {verb}')
@@ -401,22 +440,25 @@ class Orchestrator(Node):
                    if s in self.monitor.states and self.monitor.states[s].locked)
 
     async def _lock(self, plan: ProgrammingPlan, timeout_s: float, goal: Any = None,
-                    on_slice: Callable[[], None] | None = None) -> int:
-        """Apply the calibration vector and every target, activate, wait for the lock."""
-        sections = self.structure.section_ids
+                    on_slice: Callable[[], None] | None = None,
+                    screen: dict[str, tuple[float, int]] | None = None) -> int:
+        """Apply the calibration vector and every target, activate, wait for the lock.
+
+        The screen's loops run too when ``screen`` gives their targets.
+        """
+        sections = self._pr_sections + (tuple(screen) if screen else ())
         await self._set_active(sections, True)
         if self.structure.input_stage == 'modulators':
             await self._set_input_vector(plan.calibration_vector)
-        await self._set_targets(self._input_targets(plan))
+        await self._set_targets({**self._input_targets(plan), **(screen or {})})
         return await self._wait_settled(sections, timeout_s, 'locking the mesh', goal,
                                         on_slice)
 
     async def _calibrate_receivers(self, phases: MeshPhases, plan: ProgrammingPlan,
-                                   unitary: np.ndarray, goal: Any = None) -> np.ndarray:
+                                   goal: Any = None) -> tuple[np.ndarray, int]:
+        """Receiver offsets from a state of known ``chi`` (module docstring); last sample."""
         if not self.structure.receiver_ids:
-            return np.zeros(0)
-        samples = int(self._param('calibration_samples'))
-        settle = int(self._param('settle_samples'))
+            return np.zeros(0), self.monitor.latest_sample
         timeout = float(self._param('lock_timeout_s'))
         paper = self.structure.input_stage == 'generator'
         if paper:
@@ -429,20 +471,49 @@ class Orchestrator(Node):
                                       phases.phi.copy(), np.zeros(2))
             known = known_receiver_chi(known_phases, [1.0, 0.0])
         else:
-            known = relative_phases(unitary @ plan.calibration_vector)
-        await self._samples(settle, goal=goal)
-        _, chi = self._measure(await self._samples(samples, goal=goal))
+            # The screen off moves the mesh by crosstalk: its loops settle again.
+            await self._screen_off()
+            await self._wait_settled(self._pr_sections, timeout, 'mesh with the screen off',
+                                     goal)
+            known = known_receiver_chi(phases, plan.calibration_vector)
+        chi, sample = await self._receiver_phases(int(self._param('calibration_samples')), goal)
         if paper:
             await self._lock(plan, timeout, goal)
-        return receiver_offsets(chi[None, :], known)
+        return receiver_offsets(chi[None, :], known), sample
 
-    def _estimate_fidelity(self, unitary: np.ndarray, plan: ProgrammingPlan
-                           ) -> tuple[float, float]:
+    async def _receiver_phases(self, samples: int, goal: Any = None) -> tuple[np.ndarray, int]:
+        """Mean receiver phases (Eq. 4, offsets kept) after settling, and the last sample."""
+        await self._samples(int(self._param('settle_samples')), goal=goal)
+        reading = await self._samples(samples, goal=goal)
+        return self._measure(reading)[1], reading.last_sample
+
+    async def _lock_screen(self, unitary: np.ndarray, plan: ProgrammingPlan,
+                           offsets: np.ndarray, goal: Any = None
+                           ) -> tuple[dict[str, tuple[float, int]], np.ndarray]:
+        """Lock the screen so the receivers read ``chi(U x_cal)``; returns targets and chi.
+
+        The loops lock the receivers' g+ / (g+ + g-) ratio, which receiver
+        imbalance bends slightly against Eq. 4's atan2; one pass moves the
+        wanted phase by the residual Eq. 4 reports.
+        """
+        timeout = float(self._param('lock_timeout_s'))
+        output = unitary @ plan.calibration_vector
+        goal_chi = relative_phases(output)
+        amplitudes = receiver_amplitudes(np.abs(output) ** 2)
+        wanted = goal_chi + offsets
+        targets: dict[str, tuple[float, int]] = {}
+        for _ in range(2):
+            targets = dict(zip(self._screen, screen_setpoints(wanted, amplitudes)))
+            await self._lock(plan, timeout, goal, screen=targets)
+            chi, _ = await self._receiver_phases(int(self._param('average_samples')), goal)
+            wanted = wanted + wrap_phase(goal_chi + offsets - chi)
+        return targets, chi - offsets
+
+    def _estimate_unitary(self, plan: ProgrammingPlan) -> np.ndarray:
+        """Estimate the mesh (no screen) from the sections' measured PRs."""
         prs = {s: self.monitor.pr_mean(s) for s in self._mesh_sections}
         slopes = {t.section_id: t.slope for t in plan.targets}
-        estimate = estimated_unitary(self.structure.layout, plan.calibration_vector, prs,
-                                     slopes)
-        return fidelity(unitary, estimate), fidelity_free_output_phases(unitary, estimate)
+        return estimated_unitary(self.structure.layout, plan.calibration_vector, prs, slopes)
 
     # Action --------------------------------------------------------------
     def _on_accepted(self, goal_handle: Any) -> None:
@@ -485,10 +556,16 @@ class Orchestrator(Node):
             locked = await self._lock(plan, timeout, goal_handle, publish_feedback)
             publish_feedback()
             samples_to_lock = max(0, locked - start)
-            estimate = self._estimate_fidelity(unitary, plan)
-            offsets = await self._calibrate_receivers(phases, plan, unitary, goal_handle)
+            mesh = self._estimate_unitary(plan)
+            offsets, calibrated = await self._calibrate_receivers(phases, plan, goal_handle)
+            screen: dict[str, tuple[float, int]] = {}
+            if self._screen:
+                screen, chi = await self._lock_screen(unitary, plan, offsets, goal_handle)
+                mesh = with_output_phases(mesh, plan.calibration_vector, chi)
+            estimate = fidelity(unitary, mesh), fidelity_free_output_phases(unitary, mesh)
             locked = self.monitor.latest_sample
-            self.programmed = Programmed(unitary, phases, plan, offsets, locked)
+            self.programmed = Programmed(unitary, phases, plan, offsets, locked, screen,
+                                         calibrated)
             goal_handle.succeed()
             result.success = True
             result.samples_to_lock = samples_to_lock
@@ -496,8 +573,11 @@ class Orchestrator(Node):
             result.estimated_fidelity, result.estimated_fidelity_free_output_phases = estimate
             result.receiver_ids = list(self.structure.receiver_ids)
             result.receiver_offsets_rad = [float(v) for v in offsets]
-            result.message = (f'locked {len(self.structure.section_ids)} sections in '
-                              f'{samples_to_lock} samples; estimated fidelity '
+            result.calibration_sample = calibrated
+            screen_text = (f', then the output screen ({len(screen)} loops)' if screen
+                           else '')
+            result.message = (f'locked {len(self._pr_sections)} sections in '
+                              f'{samples_to_lock} samples{screen_text}; estimated fidelity '
                               f'{estimate[0]:.6f} ({estimate[1]:.6f} with output phases free)')
             self.get_logger().info(result.message)
         except _Stopped as stop:
@@ -520,14 +600,17 @@ class Orchestrator(Node):
         result.calibration_real = [float(v) for v in np.real(plan.calibration_vector)]
         result.calibration_imag = [float(v) for v in np.imag(plan.calibration_vector)]
         result.min_observability = plan.min_observability
-        result.section_ids = [t.section_id for t in plan.targets]
-        result.target_prs = [t.target_pr for t in plan.targets]
-        result.slopes = [t.slope for t in plan.targets]
+        targets = {t.section_id: (t.target_pr, t.slope) for t in plan.targets}
+        if self.programmed is not None:
+            targets.update(self.programmed.screen_targets)
+        result.section_ids = list(targets)
+        result.target_prs = [pr for pr, _ in targets.values()]
+        result.slopes = [slope for _, slope in targets.values()]
         return result
 
     async def _hold_all(self) -> None:
         try:
-            await self._set_active(self.structure.section_ids, False)
+            await self._set_active(self.structure.all_section_ids, False)
         except (OrchestratorError, TimeoutError) as error:
             self.get_logger().error(f'could not hold every loop: {error}')
 
@@ -555,9 +638,10 @@ class Orchestrator(Node):
         if period > 0 and elapsed >= period:
             self.get_logger().info(f're-locking with the calibration vector after '
                                    f'{elapsed:.3g} s of chip time')
-            programmed.locked_sample = await self._lock(programmed.plan,
-                                                        float(self._param('lock_timeout_s')))
-        await self._set_active(self._mesh_sections, False)
+            programmed.locked_sample = await self._lock(
+                programmed.plan, float(self._param('lock_timeout_s')),
+                screen=programmed.screen_targets)
+        await self._set_active(self._mesh_sections + self._screen, False)
         applied = await self._set_input_vector(vector)
         await self._samples(max(1, int(self._param('settle_samples'))))
         reading = await self._samples(average)
@@ -600,8 +684,11 @@ class Orchestrator(Node):
             return response
         try:
             await self._lock(programmed.plan, float(self._param('lock_timeout_s')))
-            programmed.receiver_offsets = await self._calibrate_receivers(
-                programmed.phases, programmed.plan, programmed.unitary)
+            programmed.receiver_offsets, programmed.calibration_sample = \
+                await self._calibrate_receivers(programmed.phases, programmed.plan)
+            if self._screen:
+                programmed.screen_targets, _ = await self._lock_screen(
+                    programmed.unitary, programmed.plan, programmed.receiver_offsets)
             programmed.locked_sample = self.monitor.latest_sample
             response.success = True
             response.message = 'receiver offsets (rad): ' + ', '.join(

@@ -134,7 +134,7 @@ def section_groups(structure: ChipStructure) -> dict[str, tuple[str, ...]]:
     """Detector groups each section reads: those of its sensor, total and amplitude detectors."""
     ids = structure.detector_ids
     groups = {}
-    for wiring in structure.sections:
+    for wiring in structure.all_sections:
         indices = (wiring.sensor, *wiring.total, *wiring.amplitude_detectors)
         groups[wiring.section_id] = tuple(sorted({detector_group(ids[i]) for i in indices}))
     return groups
@@ -150,10 +150,11 @@ def check_expected_sections(value: Sequence[str] | None, structure: ChipStructur
         return None
     if ALL_SECTIONS in ids:
         return f"expected_sections: '{ALL_SECTIONS}' stands alone (all sections), got {ids}"
-    unknown = [i for i in ids if i not in structure.section_ids]
+    unknown = [i for i in ids if i not in structure.all_section_ids]
     if unknown:
         return (f'expected_sections: no section {", ".join(unknown)} on this chip; valid '
-                f'sections are {_list_ids(structure.section_ids)} (or {[ALL_SECTIONS]} for all)')
+                f'sections are {_list_ids(structure.all_section_ids)} (or {[ALL_SECTIONS]} '
+                'for all)')
     return None
 
 
@@ -193,7 +194,7 @@ class ChipNode(Node):
         self._max_samples = int(value('max_samples'))
         self._wait_for_observers = int(value('wait_for_observers'))
         self._heater_index = {h: i for i, h in enumerate(structure.heater_ids)}
-        self._section_heater = {s: self._heater_index[s] for s in structure.section_ids
+        self._section_heater = {s: self._heater_index[s] for s in structure.all_section_ids
                                 if s in self._heater_index}
         self._section_groups = section_groups(structure)
         self._expected = self._expected_from(value('expected_sections'))
@@ -376,6 +377,7 @@ class ChipNode(Node):
         self._diagnostics_publisher = self.create_publisher(DiagnosticArray, names.DIAGNOSTICS,
                                                             qos.TELEMETRY)
         self._group_publisher_of = {g: p for g, _, _, p in self._group_publishers}
+        self._group_publisher_of['receivers'] = self._receiver_publisher
 
     def _describe(self) -> str:
         if self._kind == 'paper':

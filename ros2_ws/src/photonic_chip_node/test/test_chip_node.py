@@ -95,8 +95,9 @@ class FakeController(Node):
                                                      qos.LOCKSTEP) for s in self.voltages}
         for section, groups in self.groups.items():
             for group in groups:
-                self.create_subscription(Photocurrents, names.photocurrents(group),
-                                         partial(self._on_reading, section, group),
+                kind, topic = ((ReceiverReadings, names.RECEIVERS) if group == 'receivers'
+                               else (Photocurrents, names.photocurrents(group)))
+                self.create_subscription(kind, topic, partial(self._on_reading, section, group),
                                          qos.LOCKSTEP)
 
     def _on_reading(self, section, group, message):
@@ -267,7 +268,7 @@ def test_lockstep_with_no_expected_sections_steps_without_waiting(graph):
 
 def _run_mesh(graph, seed, samples=6):
     structure = make_structure('mesh', 4)
-    voltages = {s: 1.0 + 0.5 * i for i, s in enumerate(structure.section_ids)}
+    voltages = {s: 1.0 + 0.5 * i for i, s in enumerate(structure.all_section_ids)}
     observer = graph.add(Observer(graph.context, structure))
     graph.add(FakeController(graph.context, structure, voltages))
     chip = graph.chip(chip='mesh', n_modes=4, seed=seed, noise_profile='paper', dark_samples=2,

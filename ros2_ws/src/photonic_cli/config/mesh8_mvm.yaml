@@ -1,7 +1,7 @@
 # A seeded 8 x 8 Haar unitary programmed through the orchestrator on a 8 x 8
 # Clements chip with the paper noise profile, then random input vectors.
-# Relative output phases are measured against the calibration vector's (the
-# output phase screen is not closed-loop yet: see README).
+# The output screen's loops set the relative output phases against the
+# receivers' calibration with the screen off (see README, the orchestrator).
 #   photonic mvm ros2_ws/src/photonic_cli/config/mesh8_mvm.yaml
 chip:
   chip: mesh

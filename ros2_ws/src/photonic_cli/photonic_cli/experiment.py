@@ -4,6 +4,11 @@ A client of the graph ``photonic up`` started: it sends the ProgramMesh goal
 (printing feedback), calls ``/orchestrator/multiply`` for every input of the
 config's experiment, prints the table with Eq. 5 bits beside the paper's
 (7.01 bits power, 8.04 bits = 23.9 mrad phase) and writes a JSON report.
+
+For evaluation only it also listens to ``/chip/ground_truth`` and reports
+the fidelity the chip really has once programmed: with output phases free,
+and (mesh chips) against the output reference the orchestrator calibrated,
+the screen's phases at zero drive at ``calibration_sample``.
 """
 
 from __future__ import annotations
@@ -39,15 +44,77 @@ def _wait(executor: Any, future: Any, timeout_s: float, what: str,
     return future.result()
 
 
-def summary(products: list[dict[str, Any]], skip_first: bool = False) -> dict[str, float]:
-    """Eq. 5 bits and RMS errors over products (optionally without the calibration vector)."""
-    chosen = products[1:] if skip_first else products
-    errors = MvmErrors(np.concatenate([p['power_errors'] for p in chosen]),
-                       np.concatenate([p['phase_errors'] for p in chosen]))
+def summary(products: list[dict[str, Any]]) -> dict[str, float]:
+    """Eq. 5 bits and RMS errors over products."""
+    errors = MvmErrors(np.concatenate([p['power_errors'] for p in products]),
+                       np.concatenate([p['phase_errors'] for p in products]))
     return {'power_bits': errors.power_bits, 'phase_bits': errors.phase_bits,
             'power_rmse': errors.power_rmse, 'phase_rmse_rad': errors.phase_rmse,
             'phase_mean_abs_rad': float(np.mean(np.abs(errors.phase_errors))),
-            'products': len(chosen)}
+            'products': len(products)}
+
+
+class GroundTruthLog:
+    """The screen heaters' phases while they are off, per sample, and the latest matrix.
+
+    Evaluation only. ``listen`` subscribes once the chip publishes: a ground
+    truth subscription before that would count as the observer the chip
+    waits for (``wait_for_observers``), which is the recorder's.
+    """
+
+    KEEP_SAMPLES = 100_000
+
+    def __init__(self) -> None:
+        self.screen: dict[int, np.ndarray] = {}
+        self.latest: Any = None
+
+    def on_message(self, msg: Any) -> None:
+        """Store one GroundTruth message."""
+        self.latest = msg
+        ids = list(msg.heater_ids)
+        screen = [i for i, h in enumerate(ids) if h.startswith('out_r')]
+        if screen and not np.any(np.asarray(msg.heater_powers_w)[screen]):
+            self.screen[int(msg.sample)] = np.asarray(msg.heater_phases_rad)[screen]
+            if len(self.screen) > self.KEEP_SAMPLES:
+                del self.screen[min(self.screen)]
+
+    def listen(self, node: Any, structure: Any) -> None:
+        """Subscribe to the ground truth once the chip's first reading arrives."""
+        from photonic_interfaces.msg import GroundTruth, Photocurrents
+        from photonic_mesh.chip import detector_group
+        from photonic_ros import names, qos
+        subscriptions: list[Any] = []
+
+        def on_first_reading(_: Any) -> None:
+            if len(subscriptions) == 1:
+                subscriptions.append(node.create_subscription(
+                    GroundTruth, names.GROUND_TRUTH, self.on_message, qos.TELEMETRY))
+        group = detector_group(structure.output_detectors[0])
+        subscriptions.append(node.create_subscription(
+            Photocurrents, names.photocurrents(group), on_first_reading, qos.LOCKSTEP))
+
+    def fidelities(self, target: np.ndarray, calibration_sample: int) -> dict[str, float]:
+        """Fidelity of the latest matrix, free and against the calibrated reference."""
+        from photonic_mesh.metrics import fidelity, fidelity_free_output_phases
+        msg = self.latest
+        if msg is None:
+            raise ExperimentError('no ground truth heard on /chip/ground_truth')
+        n = int(msg.n_modes)
+        actual = (np.asarray(msg.unitary_real) + 1j * np.asarray(msg.unitary_imag)
+                  ).reshape(n, n)
+        result = {'sample': int(msg.sample),
+                  'fidelity_free_output_phases': fidelity_free_output_phases(target, actual)}
+        if not self.screen:
+            result['fidelity'] = fidelity(target, actual)
+            return result
+        before = [k for k in self.screen if k <= calibration_sample]
+        if not before:
+            raise ExperimentError(f'no ground truth with the screen off at or before the '
+                                  f'calibration sample {calibration_sample}')
+        reference = np.exp(-1j * self.screen[max(before)])
+        result['fidelity'] = fidelity(target, np.conj(reference)[:, None] * actual)
+        result['reference_sample'] = max(before)
+        return result
 
 
 class Experiment:
@@ -98,6 +165,8 @@ class Experiment:
         node = rclpy.create_node('photonic_mvm', context=context)
         executor = make_executor('single', context)
         executor.add_node(node)
+        truth = GroundTruthLog()
+        truth.listen(node, self.config.structure)
         try:
             action = ActionClient(node, ProgramMesh, '/orchestrator/program')
             deadline = time.monotonic() + 30.0
@@ -125,6 +194,13 @@ class Experiment:
             console.print(f'program: {program.message}')
             if not program.success:
                 raise ExperimentError(f'programming failed: {program.message}')
+            true_figures = truth.fidelities(target, int(program.calibration_sample))
+            console.print(
+                f'ground truth (evaluation only, sample {true_figures["sample"]}): fidelity '
+                f'{true_figures["fidelity"]:.6f}, '
+                f'{true_figures["fidelity_free_output_phases"]:.6f} with output phases free'
+                + (' (output phases against the screen-off reference of the calibration)'
+                   if 'reference_sample' in true_figures else ''))
             client = node.create_client(MatrixVectorProduct, '/orchestrator/multiply')
             products = []
             for x in inputs:
@@ -135,15 +211,15 @@ class Experiment:
                 if not response.success:
                     raise ExperimentError(f'product refused: {response.message}')
                 products.append(_product_dict(response))
-            results = self._report(program, products, console)
+            results = self._report(program, products, true_figures, console)
         finally:
             executor.shutdown()
             node.destroy_node()
             rclpy.try_shutdown(context=context)
         return results
 
-    def _report(self, program: Any, products: list[dict[str, Any]], console: Any
-                ) -> dict[str, Any]:
+    def _report(self, program: Any, products: list[dict[str, Any]],
+                ground_truth: dict[str, float], console: Any) -> dict[str, Any]:
         from rich.table import Table
         table = Table(title="matrix-vector products (measured by the chip's detectors and "
                       'calibrated receivers)')
@@ -163,10 +239,9 @@ class Experiment:
                 ' '.join(f'{1e3 * v:+.1f}' for v in p['phase_errors']))
         console.print(table)
         paper_chip = self.config.structure.input_stage == 'generator'
-        figures = summary(products, skip_first=not paper_chip)
+        figures = summary(products)
         where = ('all nine vectors, as the paper' if paper_chip else
-                 'every product after the calibration vector, whose readings set the '
-                 "receivers' reference on a mesh chip")
+                 f'all {len(products)} products')
         console.print(
             f'power: {figures["power_bits"]:.2f} bits (paper {PAPER_POWER_BITS}), RMSE '
             f'{figures["power_rmse"]:.4f}; phase: {figures["phase_bits"]:.2f} bits '
@@ -181,8 +256,9 @@ class Experiment:
                         'estimated_fidelity': program.estimated_fidelity,
                         'estimated_fidelity_free_output_phases':
                             program.estimated_fidelity_free_output_phases,
-                        'receiver_offsets_rad': list(program.receiver_offsets_rad)},
-            'products': products, 'summary': figures,
+                        'receiver_offsets_rad': list(program.receiver_offsets_rad),
+                        'calibration_sample': int(program.calibration_sample)},
+            'ground_truth': ground_truth, 'products': products, 'summary': figures,
             'paper': {'power_bits': PAPER_POWER_BITS, 'phase_bits': PAPER_PHASE_BITS}}
         if self.report is not None:
             self.report.parent.mkdir(parents=True, exist_ok=True)

@@ -206,13 +206,13 @@ def parse_config(document: Any, source: str = '<dict>') -> GraphConfig:
                           f'{", ".join(CONTROLLER_MODES)}')
     common = _mapping(controllers.get('parameters'), 'controllers.parameters')
     given = _mapping(controllers.get('sections'), 'controllers.sections')
-    valid = set(structure.section_ids)
+    valid = set(structure.all_section_ids)
     wrong = sorted(set(given) - valid)
     if wrong:
         raise ConfigError(f'{source}: no sections {wrong} on this chip; its sections are '
-                          f'{", ".join(structure.section_ids)}')
+                          f'{", ".join(structure.all_section_ids)}')
     sections = {s: _mapping(given.get(s), f'controllers.sections.{s}')
-                for s in structure.section_ids}
+                for s in structure.all_section_ids}
     discovery = doc.get('discovery', 'auto')
     if discovery not in DISCOVERY_MODES:
         raise ConfigError(f'{source}: discovery {discovery!r}: allowed are '

@@ -51,7 +51,7 @@ def test_explicit_section_parameters_win_over_the_program():
 def test_processes_mode_past_thirty_processes_uses_the_discovery_server():
     config = parse_config({'chip': {'chip': 'mesh', 'n_modes': 6},
                            'controllers': {'mode': 'processes'}})
-    assert config.n_processes == 31
+    assert config.n_processes == 36  # chip, 30 mesh and 5 screen sections
     assert config.use_discovery_server()
     hosted = parse_config({'chip': {'chip': 'mesh', 'n_modes': 6}})
     assert hosted.n_processes == 2 and not hosted.use_discovery_server()

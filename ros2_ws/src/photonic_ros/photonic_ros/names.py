@@ -43,3 +43,8 @@ def section_config(section_id: str) -> str:
 def set_target(section_id: str) -> str:
     """Service that sets a section's target PR and slope."""
     return f'{section_node(section_id)}/set_target'
+
+
+def set_power(section_id: str) -> str:
+    """Service that holds an open-loop section's heater at a given power."""
+    return f'{section_node(section_id)}/set_power'

@@ -56,7 +56,7 @@ def section_ids(chip: str, n_modes: int, topology: str,
     """Return the sections to host: all of the chip's, or the given ones checked against it."""
     structure = make_structure(chip, n_modes, topology)
     if not sections:
-        return list(structure.section_ids)
+        return list(structure.all_section_ids)
     chosen: list[str] = []
     for section_id in sections:
         structure.section(section_id)  # ValueError naming the valid ids

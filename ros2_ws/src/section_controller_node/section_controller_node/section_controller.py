@@ -9,11 +9,12 @@ numbers between topics and the core (STYLE.md 2).
 
 Lifecycle (STYLE.md 7, DESIGN.md): *unconfigured* nodes neither subscribe
 nor answer; ``configure`` finds the section's detectors, subscribes to the
-photocurrent groups that carry them and creates the publishers and the
-``~/set_target`` service; *inactive* nodes answer every lockstep sample with
-the held heater command (the paper's "control off"), so holding never stalls
-the chip; *active* nodes close the loop, the integrator seeded from the
-command in force so nothing jumps.
+photocurrent groups that carry them (an output screen section also to
+``/chip/receivers``) and creates the publishers and the ``~/set_target`` and
+``~/set_power`` services; *inactive* nodes answer every lockstep sample with
+the held heater command (the paper's "control off"; ``~/set_power`` changes
+it), so holding never stalls the chip; *active* nodes close the loop, the
+integrator seeded from the command in force so nothing jumps.
 
 Per sample ``k``: readings of every needed group are buffered by sample
 number until all groups of ``k`` arrived; dark samples (laser off) update a
@@ -35,8 +36,9 @@ from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from lifecycle_msgs.srv import ChangeState
 import numpy as np
-from photonic_interfaces.msg import HeaterCommand, Photocurrents, SectionConfig, SectionState
-from photonic_interfaces.srv import SetTarget
+from photonic_interfaces.msg import (HeaterCommand, Photocurrents, ReceiverReadings,
+                                     SectionConfig, SectionState)
+from photonic_interfaces.srv import SetPower, SetTarget
 from photonic_mesh.chip import CHIP_KINDS, detector_group, make_structure, SectionWiring
 from photonic_mesh.control import ControllerConfig, LAWS, Measurement, SectionBank
 from photonic_mesh.mesh import TOPOLOGIES
@@ -84,8 +86,23 @@ class LocalWiring:
 
     @property
     def input_topics(self) -> tuple[str, ...]:
-        """Photocurrent topics of the groups, in subscription order."""
-        return tuple(names.photocurrents(group) for group in self.groups)
+        """Topics of the groups, in subscription order."""
+        return tuple(group_topic(group) for group in self.groups)
+
+
+def group_topic(group: str) -> str:
+    """Topic carrying a detector group: the receivers have their own message."""
+    return names.RECEIVERS if group == 'receivers' else names.photocurrents(group)
+
+
+def receiver_photocurrents(msg: ReceiverReadings) -> Photocurrents:
+    """Repack a receivers' reading as one Photocurrents group (ids ``rx_r<m>_gp`` ...)."""
+    diodes = (('gp', msg.g_plus_a), ('gm', msg.g_minus_a), ('hp', msg.h_plus_a),
+              ('hm', msg.h_minus_a))
+    ids = [f'{r}_{d}' for d, _ in diodes for r in msg.receiver_ids]
+    currents = [float(v) for _, values in diodes for v in values]
+    return Photocurrents(header=msg.header, sample=msg.sample, laser_on=msg.laser_on,
+                         detector_ids=ids, currents_a=currents)
 
 
 def local_wiring(chip: str, n_modes: int, topology: str, section_id: str) -> LocalWiring:
@@ -382,12 +399,21 @@ class SectionController(LifecycleNode):
         self._entities = [(self.destroy_publisher, publisher) for publisher in (
             self._command_pub, self._state_pub, self._config_pub, self._diagnostics_pub)]
         for group in wiring.groups:
-            subscription = self.create_subscription(
-                Photocurrents, names.photocurrents(group),
-                lambda msg, group=group: self._on_photocurrents(group, msg), qos.LOCKSTEP)
+            if group == 'receivers':
+                subscription = self.create_subscription(
+                    ReceiverReadings, names.RECEIVERS,
+                    lambda msg: self._on_photocurrents('receivers', receiver_photocurrents(msg)),
+                    qos.LOCKSTEP)
+            else:
+                subscription = self.create_subscription(
+                    Photocurrents, names.photocurrents(group),
+                    lambda msg, group=group: self._on_photocurrents(group, msg), qos.LOCKSTEP)
             self._entities.append((self.destroy_subscription, subscription))
-        service = self.create_service(SetTarget, '~/set_target', self._on_set_target)
-        self._entities.append((self.destroy_service, service))
+        for service_type, name, callback in (
+                (SetTarget, '~/set_target', self._on_set_target),
+                (SetPower, '~/set_power', self._on_set_power)):
+            service = self.create_service(service_type, name, callback)
+            self._entities.append((self.destroy_service, service))
         timer = self.create_timer(DIAGNOSTICS_PERIOD_S, self._publish_diagnostics,
                                   clock=Clock(clock_type=ClockType.STEADY_TIME))
         self._entities.append((self.destroy_timer, timer))
@@ -645,6 +671,23 @@ class SectionController(LifecycleNode):
         else:
             self.get_logger().warning(f'set_target({target!r}, {slope!r}) rejected: '
                                       f'{result.reason}')
+        return response
+
+    def _on_set_power(self, request: SetPower.Request,
+                      response: SetPower.Response) -> SetPower.Response:
+        """Hold the heater at a given power; only while the loop is open."""
+        power = float(request.power_w)
+        p_max = float(self.get_parameter('p_max_w').value)
+        if self._active:
+            response.message = 'the loop is closed (active): deactivate it before setting a power'
+        elif not (math.isfinite(power) and 0.0 <= power <= p_max):
+            response.message = f'power_w must lie in [0, p_max_w = {p_max:g}] W, got {power!r}'
+        else:
+            self._bank.power[:] = power
+            response.success = True
+            self.get_logger().info(f'holding {power:.6g} W (set_power)')
+        if not response.success:
+            self.get_logger().warning(f'set_power({power!r}) rejected: {response.message}')
         return response
 
     def _publish_diagnostics(self) -> None:

@@ -22,7 +22,7 @@ from lifecycle_msgs.srv import ChangeState, GetState
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from photonic_interfaces.msg import HeaterCommand, Photocurrents, SectionConfig, SectionState
-from photonic_interfaces.srv import SetTarget
+from photonic_interfaces.srv import SetPower, SetTarget
 from photonic_mesh.chip import make_chip
 from photonic_mesh.control import ControllerConfig
 from photonic_mesh.profiles import IDEAL
@@ -200,12 +200,14 @@ def call(graph, client, request, timeout_s=5.0):
     ('paper', 2, 'mzi_c0_r0_theta', ['mzi_c0_r0']),
     ('mesh', 4, 'mzi_c0_r0_phi', ['mzi_c0_r0', 'inputs']),
     ('mesh', 4, 'mzi_c1_r1_phi', ['mzi_c1_r1', 'mzi_c0_r0', 'mzi_c0_r2']),
-], ids=['paper-psi', 'paper-phi', 'paper-theta', 'mesh4-c0-phi', 'mesh4-c1-phi'])
+    ('mesh', 4, 'out_r2_delta', ['receivers', 'mzi_c3_r1']),
+], ids=['paper-psi', 'paper-phi', 'paper-theta', 'mesh4-c0-phi', 'mesh4-c1-phi', 'mesh4-screen'])
 def test_local_wiring_subscribes_to_exactly_the_groups_the_section_reads(
         chip, n_modes, section_id, groups):
     wiring = local_wiring(chip, n_modes, 'clements', section_id)
     assert list(wiring.groups) == groups
-    assert wiring.input_topics == tuple(names.photocurrents(g) for g in groups)
+    assert wiring.input_topics == tuple(names.RECEIVERS if g == 'receivers'
+                                        else names.photocurrents(g) for g in groups)
     assert wiring.heater_id == section_id
     read = {d for pairs in wiring.groups.values() for _, d in pairs}
     assert read == {wiring.sensor_detector, *wiring.total_detectors,
@@ -347,6 +349,26 @@ def test_inactive_section_that_never_commanded_holds_its_initial_power(graph_fac
     # State every second sample: the 6th answered one is sample 5.
     assert graph.spin(lambda: graph.states.get('gen_r0_psi', SectionState()).sample == 5)
     assert graph.states['gen_r0_psi'].samples_answered == 6
+
+
+def test_set_power_holds_an_open_loop_and_is_refused_while_closed(graph_factory):
+    graph = graph_factory(targets={'gen_r0_psi': (0.5, 1)}, activate=False)
+    client = graph.listener.create_client(SetPower, names.set_power('gen_r0_psi'))
+    for power, reason in [(-0.01, 'power_w must lie in [0, p_max_w'),
+                          (0.5, 'power_w must lie in [0, p_max_w'),
+                          (float('nan'), 'power_w')]:
+        response = call(graph, client, SetPower.Request(power_w=power))
+        assert not response.success and reason in response.message
+    response = call(graph, client, SetPower.Request(power_w=0.0))
+    assert response.success
+    commands = [graph.chip.step()['gen_r0_psi'] for _ in range(5)]
+    assert all(c.voltage_v == 0.0 and c.power_w == 0.0 and not c.active for c in commands)
+    node = graph.controllers['gen_r0_psi']
+    assert node.trigger_activate() == TransitionCallbackReturn.SUCCESS
+    assert graph.chip.step()['gen_r0_psi'].active
+    response = call(graph, client, SetPower.Request(power_w=0.02))
+    assert not response.success and 'deactivate it' in response.message
+    assert graph.run_until_locked() is not None
 
 
 def test_set_target_service_and_latched_config(graph_factory):
@@ -510,6 +532,7 @@ def test_hosted_factory_creates_one_node_per_section(ros_context):
     try:
         expected = [f'mzi_c{c}_r{r}_{k}' for c, r in
                     [(0, 0), (0, 2), (1, 1), (2, 0), (2, 2), (3, 1)] for k in ('phi', 'theta')]
+        expected += [f'out_r{m}_delta' for m in (1, 2, 3)]  # the output screen's loops
         assert sorted(node.get_name() for node in nodes) == sorted(expected)
         for node in nodes:
             assert node.get_namespace() == names.MESH_NAMESPACE
