@@ -71,7 +71,7 @@ def test_photonic_mvm_paper_records_a_bag_both_readers_accept(tmp_path):
 
 
 def _read_both(bag):
-    """Counts per topic from rosbags and mcap_ros2, and the lockstep topics' samples."""
+    """Read a bag with rosbags and mcap_ros2: counts per topic, lockstep topics' samples."""
     import warnings
     from rosbags.highlevel import AnyReader
     with warnings.catch_warnings():

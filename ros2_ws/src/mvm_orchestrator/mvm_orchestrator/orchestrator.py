@@ -37,7 +37,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 import threading
 import time
-from typing import Any, Awaitable, Callable
+from typing import Any, Callable, Coroutine
 
 from lifecycle_msgs.msg import State, Transition
 from lifecycle_msgs.srv import ChangeState, GetState
@@ -278,8 +278,11 @@ class Orchestrator(Node):
         return await self._deadline_future(client.call_async(request), timeout / attempts,
                                            what)
 
-    async def _gather(self, awaitables: list[Awaitable[Any]]) -> list[Any]:
-        return [await a for a in awaitables]
+    async def _gather(self, calls: list[Coroutine[Any, Any, Any]]) -> list[Any]:
+        """Run the calls as concurrent executor tasks; their results in order."""
+        assert self._executor is not None
+        tasks = [self._executor.create_task(call) for call in calls]
+        return [await task for task in tasks]
 
     def _check_goal(self, goal: Any) -> None:
         if goal is None:
@@ -301,14 +304,22 @@ class Orchestrator(Node):
                 raise OrchestratorError(f'{section_id} refused its target: {response.message}')
         self._targets.update(targets)
 
-    async def _screen_off(self) -> None:
-        """Open the screen's loops and turn its heaters off (the output reference)."""
+    async def _screen_off(self) -> int:
+        """Open the screen's loops and turn its heaters off (the output reference).
+
+        Returns the first sample every screen section reported at 0 W.
+        """
         await self._set_active(self._screen, False)
         futures = [self._call(self._set_power[s], SetPower.Request(power_w=0.0),
                               f'set_power of {s}') for s in self._screen]
         for section_id, response in zip(self._screen, await self._gather(futures)):
             if not response.success:
                 raise OrchestratorError(f'{section_id} refused power 0: {response.message}')
+        states = self.monitor.states
+        await self._until(lambda: all(states[s].heater_power_w == 0.0 for s in self._screen),
+                          float(self._param('service_timeout_s')),
+                          'waiting for the screen sections to report 0 W')
+        return max(int(states[s].sample) for s in self._screen)
 
     async def _set_active(self, sections: tuple[str, ...], active: bool) -> None:
         verb = 'activate' if active else 'deactivate'
@@ -330,19 +341,21 @@ class Orchestrator(Node):
                           float(self._param('service_timeout_s')),
                           'waiting for the sections to report the lifecycle change')
 
-    async def _set_input_vector(self, vector: np.ndarray) -> np.ndarray:
+    async def _set_input_vector(self, vector: np.ndarray) -> tuple[np.ndarray, int]:
+        """Apply an input; returns it as applied and the first sample read with it."""
         if self.structure.input_stage == 'generator':
             pr, slope = generator_setting(vector)
             await self._set_targets({PSI: (pr, slope)})
-            await self._wait_settled((PSI,), float(self._param('lock_timeout_s')),
-                                     'psi loop making the input')
-            return generator_vector(pr, slope)
+            settled = await self._wait_settled((PSI,), float(self._param('lock_timeout_s')),
+                                               'psi loop making the input')
+            return generator_vector(pr, slope), settled
         request = SetInputVector.Request(real=[float(v) for v in np.real(vector)],
                                          imag=[float(v) for v in np.imag(vector)])
         response = await self._call(self._set_input, request, 'set_input_vector')
         if not response.success:
             raise OrchestratorError(f'the chip refused the input vector: {response.message}')
-        return np.array(response.applied_real) + 1j * np.array(response.applied_imag)
+        applied = np.array(response.applied_real) + 1j * np.array(response.applied_imag)
+        return applied, int(response.first_sample)
 
     def _settled(self, sections: tuple[str, ...], after: int) -> bool:
         states = self.monitor.states
@@ -359,16 +372,24 @@ class Orchestrator(Node):
         return True
 
     async def _wait_settled(self, sections: tuple[str, ...], timeout_s: float, what: str,
-                            goal: Any = None, on_slice: Callable[[], None] | None = None
-                            ) -> int:
-        after = self.monitor.latest_sample
+                            goal: Any = None, on_slice: Callable[[], None] | None = None,
+                            after: int | None = None) -> int:
+        """Wait until every section is locked or saturated on a state past ``after``."""
+        after = max(self.monitor.latest_sample, after if after is not None else -1)
         await self._until(lambda: self._settled(sections, after), timeout_s, what, goal,
                           on_slice)
         return self.monitor.latest_sample
 
-    async def _samples(self, count: int, laser_on: bool = True, goal: Any = None) -> Reading:
-        collection = self.monitor.collect(count, self.monitor.latest_sample, self._executor,
-                                          laser_on)
+    async def _samples(self, count: int, laser_on: bool = True, goal: Any = None,
+                       after: int | None = None) -> Reading:
+        """Mean reading of ``count`` samples past ``after`` (default: the latest seen).
+
+        The monitor can lag the chip; a change the chip reports the sample of
+        passes that sample as ``after``.
+        """
+        start = self.monitor.latest_sample if after is None else max(
+            after, self.monitor.latest_sample)
+        collection = self.monitor.collect(count, start, self._executor, laser_on)
         timeout = float(self._param('service_timeout_s')) + count * 0.1
         try:
             return await self._await_in_slices(collection, timeout,
@@ -448,11 +469,12 @@ class Orchestrator(Node):
         """
         sections = self._pr_sections + (tuple(screen) if screen else ())
         await self._set_active(sections, True)
+        first = -1
         if self.structure.input_stage == 'modulators':
-            await self._set_input_vector(plan.calibration_vector)
+            _, first = await self._set_input_vector(plan.calibration_vector)
         await self._set_targets({**self._input_targets(plan), **(screen or {})})
         return await self._wait_settled(sections, timeout_s, 'locking the mesh', goal,
-                                        on_slice)
+                                        on_slice, after=first)
 
     async def _calibrate_receivers(self, phases: MeshPhases, plan: ProgrammingPlan,
                                    goal: Any = None) -> tuple[np.ndarray, int]:
@@ -472,9 +494,9 @@ class Orchestrator(Node):
             known = known_receiver_chi(known_phases, [1.0, 0.0])
         else:
             # The screen off moves the mesh by crosstalk: its loops settle again.
-            await self._screen_off()
+            off = await self._screen_off()
             await self._wait_settled(self._pr_sections, timeout, 'mesh with the screen off',
-                                     goal)
+                                     goal, after=off)
             known = known_receiver_chi(phases, plan.calibration_vector)
         chi, sample = await self._receiver_phases(int(self._param('calibration_samples')), goal)
         if paper:
@@ -642,9 +664,9 @@ class Orchestrator(Node):
                 programmed.plan, float(self._param('lock_timeout_s')),
                 screen=programmed.screen_targets)
         await self._set_active(self._mesh_sections + self._screen, False)
-        applied = await self._set_input_vector(vector)
-        await self._samples(max(1, int(self._param('settle_samples'))))
-        reading = await self._samples(average)
+        applied, first = await self._set_input_vector(vector)
+        settle = max(1, int(self._param('settle_samples')))
+        reading = await self._samples(average, after=first + settle - 1)
         ratios, chi = self._measure(reading)
         result = product_result(programmed.unitary, applied, ratios,
                                 chi - programmed.receiver_offsets)

@@ -591,7 +591,9 @@ class ChipNode(Node):
         response.success = True
         response.applied_real = applied.real.tolist()
         response.applied_imag = applied.imag.tolist()
-        self.get_logger().info(f'input vector set to {np.round(applied, 4).tolist()}')
+        response.first_sample = self._sample + 1
+        self.get_logger().info(f'input vector set to {np.round(applied, 4).tolist()} from '
+                               f'sample {response.first_sample}')
         return response
 
     def _on_inject_disturbance(self, request: InjectDisturbance.Request,

@@ -325,6 +325,7 @@ def test_services_input_vector_disturbances_and_laser(graph):
     applied = np.array(response.applied_real) + 1j * np.array(response.applied_imag)
     assert np.allclose(applied, vector / np.linalg.norm(vector), atol=1e-12)
     truth = step()
+    assert truth.sample == response.first_sample  # the first sample read with it
     inputs = np.array(truth.input_fields_real) + 1j * np.array(truth.input_fields_imag)
     outputs = np.array(truth.output_fields_real) + 1j * np.array(truth.output_fields_imag)
     assert np.allclose(inputs / np.linalg.norm(inputs), applied, atol=1e-12)
