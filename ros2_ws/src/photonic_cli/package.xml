@@ -11,6 +11,9 @@
 
   <exec_depend>rclpy</exec_depend>
   <exec_depend>ament_index_python</exec_depend>
+  <exec_depend>lifecycle_msgs</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
+  <exec_depend>rosidl_parser</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>photonic_interfaces</exec_depend>
   <exec_depend>photonic_mesh</exec_depend>

@@ -7,6 +7,9 @@ cleanly on Ctrl-C or SIGTERM. ``photonic mvm CONFIG`` does the same with the
 orchestrator, programs the config's target, runs its matrix-vector products
 and prints the table (``make demo``). ``ros2 launch`` is not on the wheel route; on a
 full install the same config can be started with the launch file.
+
+The thin wheel-route equivalents of ros2cli live beside it: ``run``, ``topic``,
+``service``, ``param``, ``lifecycle`` (ros_tools.py) and ``bag`` (bag_tools.py).
 """
 
 from __future__ import annotations
@@ -18,15 +21,20 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import yaml
 
-from .graph_config import ConfigError, GraphConfig, load_config
-from .processes import discovery_server_argv, find_executable, free_port, Supervisor
+from .bag_tools import add_parser as add_bag_commands
+from .ros_tools import add_commands
+
+if TYPE_CHECKING:
+    from .graph_config import GraphConfig
 
 
 def graph_commands(config: GraphConfig, params_file: Path) -> list[tuple[str, list[str]]]:
     """List the processes of the graph: (name, argv) for the chip and the controllers."""
+    from .processes import find_executable
     ros_args = ['--ros-args', '--params-file', str(params_file)]
     commands = [('chip', [str(find_executable('photonic_chip_node', 'chip_node')), *ros_args,
                           '-r', '__node:=chip'])]
@@ -59,6 +67,10 @@ def _stop_on_signals() -> dict[str, bool]:
 
 def up(args: argparse.Namespace) -> int:
     """Run ``photonic up`` (or ``photonic mvm``); returns the exit code."""
+    # The graph's modules (numpy, scipy through the core) load only for up and mvm,
+    # so the thin tools start fast.
+    from .graph_config import ConfigError, load_config
+    from .processes import discovery_server_argv, free_port, Supervisor
     mvm = args.command == 'mvm'
     try:
         config = load_config(args.config)
@@ -200,6 +212,8 @@ def build_parser() -> argparse.ArgumentParser:
                             help='limit for programming and for each product (s)')
     mvm_parser.add_argument('--log-dir', help='write the output of each process to DIR/<name>.log')
     mvm_parser.set_defaults(run=up, duration=None, until_locked=None)
+    add_commands(commands)  # run, topic, service, param, lifecycle (ros_tools.py)
+    add_bag_commands(commands)  # bag info, record, play, reindex (bag_tools.py)
     return parser
 
 
