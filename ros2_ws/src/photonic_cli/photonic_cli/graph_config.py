@@ -94,6 +94,18 @@ class OrchestratorConfig:
 
 
 @dataclass(frozen=True)
+class GraphProcess:
+    """One process of the graph: what ``photonic up`` runs and the launch file launches."""
+
+    name: str
+    package: str
+    executable: str
+    arguments: tuple[str, ...] = ()   # the program's own arguments, before --ros-args
+    node_name: str | None = None      # __node remap
+    namespace: str | None = None      # __ns remap
+
+
+@dataclass(frozen=True)
 class GraphConfig:
     """A validated graph config."""
 
@@ -145,6 +157,21 @@ class GraphConfig:
             params['input_vector_real'] = [float(np.real(v)) for v in self.input_vector]
             params['input_vector_imag'] = [float(np.imag(v)) for v in self.input_vector]
         return params
+
+    def processes(self) -> list[GraphProcess]:
+        """List the chip, the controllers (hosted, or one per section) and the orchestrator."""
+        found = [GraphProcess('chip', 'photonic_chip_node', 'chip_node', node_name='chip')]
+        layout = self.structure.layout
+        if self.controller_mode == 'hosted':
+            found.append(GraphProcess('controllers', 'section_controller_node', 'hosted', (
+                '--chip', self.chip.get('chip', 'paper'), '--n-modes', str(layout.n_modes),
+                '--topology', layout.topology, '--autostart')))
+        else:
+            found += [GraphProcess(s, 'section_controller_node', 'section_controller',
+                                   node_name=s, namespace='/mesh') for s in self.sections]
+        if self.orchestrator is not None:
+            found.append(GraphProcess('orchestrator', 'mvm_orchestrator', 'orchestrator'))
+        return found
 
     def params_file(self) -> dict[str, Any]:
         """Return a ROS parameters file keyed by node name, for ``--params-file``."""

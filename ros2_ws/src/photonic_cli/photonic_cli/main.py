@@ -33,25 +33,17 @@ if TYPE_CHECKING:
 
 
 def graph_commands(config: GraphConfig, params_file: Path) -> list[tuple[str, list[str]]]:
-    """List the processes of the graph: (name, argv) for the chip and the controllers."""
+    """List the processes of the graph as (name, argv), all reading ``params_file``."""
     from .processes import find_executable
-    ros_args = ['--ros-args', '--params-file', str(params_file)]
-    commands = [('chip', [str(find_executable('photonic_chip_node', 'chip_node')), *ros_args,
-                          '-r', '__node:=chip'])]
-    layout = config.structure.layout
-    if config.controller_mode == 'hosted':
-        commands.append(('controllers', [
-            str(find_executable('section_controller_node', 'hosted')),
-            '--chip', config.chip.get('chip', 'paper'), '--n-modes', str(layout.n_modes),
-            '--topology', layout.topology, '--autostart', *ros_args]))
-    else:
-        executable = str(find_executable('section_controller_node', 'section_controller'))
-        for section_id in config.sections:
-            commands.append((section_id, [executable, *ros_args, '-r', f'__node:={section_id}',
-                                          '-r', '__ns:=/mesh']))
-    if config.orchestrator is not None:
-        commands.append(('orchestrator', [str(find_executable('mvm_orchestrator', 'orchestrator')),
-                                          *ros_args]))
+    commands = []
+    for process in config.processes():
+        argv = [str(find_executable(process.package, process.executable)), *process.arguments,
+                '--ros-args', '--params-file', str(params_file)]
+        if process.node_name:
+            argv += ['-r', f'__node:={process.node_name}']
+        if process.namespace:
+            argv += ['-r', f'__ns:={process.namespace}']
+        commands.append((process.name, argv))
     return commands
 
 

@@ -90,3 +90,60 @@ def test_unreadable_and_invalid_yaml_files(tmp_path):
     bad.write_text('chip: [unclosed\n')
     with pytest.raises(ConfigError, match='not valid YAML'):
         load_config(bad)
+
+
+def _stub_launch_modules(monkeypatch):
+    """Minimal stand-ins for launch and launch_ros (not on the wheel route)."""
+    import sys
+    import types
+
+    class Recorded:
+        def __init__(self, *args, **kwargs):
+            self.args, self.kwargs = args, kwargs
+
+    class LaunchConfiguration(Recorded):
+        def perform(self, context):
+            return context[self.args[0]]
+
+    modules = {name: types.ModuleType(name) for name in (
+        'launch', 'launch.actions', 'launch.substitutions', 'launch_ros', 'launch_ros.actions')}
+    modules['launch'].LaunchDescription = Recorded
+    modules['launch.actions'].DeclareLaunchArgument = Recorded
+    modules['launch.actions'].OpaqueFunction = Recorded
+    modules['launch.substitutions'].LaunchConfiguration = LaunchConfiguration
+    modules['launch_ros.actions'].Node = Recorded
+    for name, module in modules.items():
+        monkeypatch.setitem(sys.modules, name, module)
+
+
+@pytest.mark.parametrize('mode', ['hosted', 'processes'])
+def test_launch_file_starts_what_photonic_up_starts(monkeypatch, tmp_path, mode):
+    import importlib.util
+    from photonic_cli.main import graph_commands
+    _stub_launch_modules(monkeypatch)
+    path = Path(__file__).resolve().parent.parent / 'launch' / 'graph.launch.py'
+    spec = importlib.util.spec_from_file_location('graph_launch', path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    description = module.generate_launch_description()
+    declare, opaque = description.args[0]
+    assert declare.args == ('config',)
+    document = yaml.safe_load((CONFIG_DIR / 'paper_mvm.yaml').read_text())
+    document['controllers']['mode'] = mode
+    config_file = tmp_path / 'graph.yaml'
+    config_file.write_text(yaml.safe_dump(document))
+    nodes = opaque.kwargs['function']({'config': str(config_file)})
+    config = load_config(config_file)
+    expected = config.processes()
+    assert [(n.kwargs['package'], n.kwargs['executable'], n.kwargs['name'],
+             n.kwargs['namespace'], tuple(n.kwargs['arguments'])) for n in nodes] == [
+        (p.package, p.executable, p.node_name, p.namespace, p.arguments) for p in expected]
+    (params,) = {n.kwargs['parameters'][0] for n in nodes}
+    try:
+        assert yaml.safe_load(Path(params).read_text()) == config.params_file()
+    finally:
+        Path(params).unlink()
+    # photonic up runs the same list (with resolved paths and the same remaps).
+    commands = graph_commands(config, Path('params.yaml'))
+    assert [name for name, _ in commands] == [p.name for p in expected]
+    assert len(expected) == (3 if mode == 'hosted' else 5)  # chip, sections, orchestrator

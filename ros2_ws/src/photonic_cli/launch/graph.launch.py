@@ -1,0 +1,39 @@
+"""Start the graph of a photonic YAML config on a full ROS 2 install.
+
+    ros2 launch photonic_cli graph.launch.py config:=ros2_ws/src/photonic_cli/config/paper_mvm.yaml
+
+The same processes and parameters as ``photonic up CONFIG`` (both come from
+photonic_cli.graph_config: GraphConfig.processes and params_file). Past 30
+processes start a Fast DDS discovery server yourself and set
+ROS_DISCOVERY_SERVER, which ``photonic up`` does for you. launch is not on
+the wheel route; this file stays a thin shell, compiled by the tests.
+"""
+
+import tempfile
+
+from launch import LaunchDescription
+from launch.actions import DeclareLaunchArgument, OpaqueFunction
+from launch.substitutions import LaunchConfiguration
+from launch_ros.actions import Node
+import yaml
+
+
+def _graph(context):
+    from photonic_cli.graph_config import load_config
+    config = load_config(LaunchConfiguration('config').perform(context))
+    params = tempfile.NamedTemporaryFile('w', prefix='photonic_launch_', suffix='.yaml',
+                                         delete=False)
+    with params:
+        yaml.safe_dump(config.params_file(), params, sort_keys=False)
+    return [Node(package=p.package, executable=p.executable, name=p.node_name,
+                 namespace=p.namespace, arguments=list(p.arguments),
+                 parameters=[params.name], output='screen')
+            for p in config.processes()]
+
+
+def generate_launch_description():
+    """Declare the config argument; the nodes come from it at launch time."""
+    return LaunchDescription([
+        DeclareLaunchArgument('config', description='graph config YAML (photonic up CONFIG)'),
+        OpaqueFunction(function=_graph),
+    ])
