@@ -12,6 +12,7 @@ from datetime import datetime, timezone
 from pathlib import Path
 import re
 import threading
+import time
 from typing import Any
 
 import rclpy
@@ -49,6 +50,7 @@ def spin_orchestrator(node: Orchestrator, stop: StopFlag, extra_nodes: tuple[Any
         stop.stop = True
         for thread in threads:
             thread.join(timeout=5.0)
+        _drain(recorder_events, extra_nodes)
         executor.shutdown()
         events.shutdown()
         recorder_events.shutdown()
@@ -56,6 +58,29 @@ def spin_orchestrator(node: Orchestrator, stop: StopFlag, extra_nodes: tuple[Any
             extra.destroy_node()
         node.monitor.destroy_node()
         node.destroy_node()
+
+
+def _drain(executor: Any, recorders: tuple[Any, ...], quiet_s: float = 0.5,
+           limit_s: float = 30.0) -> None:
+    """Write what the recorders' readers still hold: a lagging recorder loses nothing at exit.
+
+    Stops once a spin of ``quiet_s`` brings no message, or after ``limit_s``.
+    """
+    if not recorders:
+        return
+
+    def recorded() -> int:
+        return sum(sum(r.counts.values()) for r in recorders)
+    deadline = time.monotonic() + limit_s
+    last = -1
+    while time.monotonic() < deadline:
+        count = recorded()
+        if count == last:
+            return
+        last = count
+        quiet = time.monotonic() + quiet_s
+        while time.monotonic() < quiet:
+            executor.spin_once(timeout_sec=0.05)
 
 
 def bag_name(node: Orchestrator, run_name: str) -> str:

@@ -48,11 +48,10 @@ from photonic_mesh.chip import make_structure
 from photonic_mesh.mesh import decompose, MeshPhases
 from photonic_mesh.metrics import fidelity, fidelity_free_output_phases, wrap_phase
 from photonic_mesh.mvm import (estimated_unitary, generator_setting, generator_vector,
-                               known_receiver_chi, PAPER_CALIBRATION, power_ratios,
-                               product_result, ProductResult, receiver_amplitudes,
+                               known_receiver_chi, PAPER_CALIBRATION, product_result,
+                               ProductResult, receiver_amplitudes,
                                receiver_offsets, relative_phases, screen_setpoints,
                                with_output_phases)
-from photonic_mesh.mzi import receiver_chi
 from photonic_mesh.programming import choose_calibration_vector, plan_targets, ProgrammingPlan
 from photonic_mesh.validation import check_unitary, check_vector
 from photonic_ros import names
@@ -64,6 +63,7 @@ from rclpy.node import Node
 from rclpy.task import Future
 from std_srvs.srv import SetBool, Trigger
 
+from .analysis import measure
 from .monitor import MeshMonitor, Reading
 
 PSI = 'gen_r0_psi'
@@ -409,11 +409,7 @@ class Orchestrator(Node):
         await self._samples(1, laser_on=True)
 
     def _measure(self, reading: Reading) -> tuple[np.ndarray, np.ndarray]:
-        dark_out, dark_rx = self.monitor.dark()
-        ratios = power_ratios(reading.outputs_a - dark_out)
-        rx = reading.receivers_a - dark_rx
-        chi = receiver_chi(rx[0], rx[1], rx[2], rx[3]) if rx.shape[1] else np.zeros(0)
-        return ratios, np.asarray(chi, dtype=float)
+        return measure(reading.outputs_a, reading.receivers_a, *self.monitor.dark())
 
     # Planning ------------------------------------------------------------
     def validate_goal(self, goal: Any) -> tuple[np.ndarray, str]:

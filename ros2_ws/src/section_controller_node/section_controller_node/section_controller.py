@@ -308,8 +308,11 @@ class SectionController(LifecycleNode):
         if changed & set(CONTROL_PARAMETERS):
             self._bank = self._make_bank(self._bank.power[0])
         elif changed & {'target_pr', 'slope'}:
-            self._bank.set_targets([self.get_parameter('target_pr').value],
-                                   [self.get_parameter('slope').value])
+            target = (self.get_parameter('target_pr').value, self.get_parameter('slope').value)
+            # The same target again changes nothing (a locked loop stays locked), so the
+            # SectionStates of a bag say every target change a replay must make.
+            if (float(self._bank.target[0]), int(self._bank.slope[0])) != target:
+                self._bank.set_targets([target[0]], [target[1]])
         if 'initial_power_w' in changed and self._commanded_power is None:
             self._bank.power[:] = self.get_parameter('initial_power_w').value
         self.get_logger().info('parameters set: ' + ', '.join(
@@ -629,7 +632,9 @@ class SectionController(LifecycleNode):
             target_pr=float(bank.target[0]), slope=int(bank.slope[0]),
             measured_pr=self._measured_pr, error=self._measured_pr - float(bank.target[0]),
             amplitude=self._amplitude, locked=bool(bank.locked[0]),
-            saturated=bool(bank.saturated[0]), active=self._active, heater_power_w=power,
+            # Out of reach and done climbing: holding the extremum (SectionState.msg).
+            saturated=bool(bank.settled[0] and not bank.locked[0]), active=self._active,
+            heater_power_w=power,
             heater_voltage_v=voltage, loop_period_s=self._loop_period_s,
             samples_answered=self._samples_answered)
         msg.header.stamp = stamp

@@ -1,0 +1,182 @@
+"""Replaying the committed golden bag (bags/golden_paper2x2, the paper's 2x2 MVM run).
+
+Re-record it with ``bash scripts/record_golden_bag.sh``.
+
+The recorded photocurrents go, sample by sample, into fresh section
+controllers configured only from what the bag holds of them (the latched
+``/mesh/<id>/config``, the target, slope and lifecycle state of every
+``/mesh/<id>/state``, the held power of the first command); each must answer
+every sample with the heater command that was recorded.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.serialization import deserialize_message
+
+from photonic_cli.bag_tools import iter_messages, open_bag
+from photonic_interfaces.msg import HeaterCommand, Photocurrents, SectionConfig, SectionState
+from photonic_ros import names, qos
+from photonic_ros.runner import make_executor
+from section_controller_node.section_controller import SectionController
+
+pytestmark = pytest.mark.ros
+
+GOLDEN = Path(__file__).resolve().parent.parent / 'bags' / 'golden_paper2x2'
+SECTIONS = ('gen_r0_psi', 'mzi_c0_r0_phi', 'mzi_c0_r0_theta')
+GROUPS = ('gen_r0', 'mzi_c0_r0')
+# SectionConfig fields that are the controller's parameters of the same name.
+CONFIG_PARAMETERS = ('target_pr', 'slope', 'law', 'integral_gain', 'sine_gain',
+                     'locked_sine_gain', 'tolerance', 'lock_samples', 'lock_average',
+                     'power_per_2pi_w', 'p_max_w', 'heater_resistance_ohm')
+
+
+def _recorded():
+    """Read the golden bag by sample (readings, commands, states) and each first config."""
+    types = {names.photocurrents(g): Photocurrents for g in GROUPS}
+    for s in SECTIONS:
+        types.update({names.heater_command(s): HeaterCommand, names.section_state(s): SectionState,
+                      names.section_config(s): SectionConfig})
+    readings, commands, states, configs = {}, {}, {}, {}
+    for topic, _, data in iter_messages(open_bag(GOLDEN), types):
+        msg = deserialize_message(data, types[topic])
+        if isinstance(msg, SectionConfig):
+            configs.setdefault(msg.section_id, msg)
+        elif isinstance(msg, Photocurrents):
+            readings.setdefault(int(msg.sample), []).append((topic, msg))
+        elif isinstance(msg, HeaterCommand):
+            commands.setdefault(int(msg.sample), {})[msg.section_id] = msg
+        else:
+            states.setdefault(int(msg.sample), {})[msg.section_id] = msg
+    return readings, commands, states, configs
+
+
+def test_the_golden_bag_replays_into_fresh_controllers_to_the_recorded_commands(
+        ros_context, spin_until):
+    readings, commands, states, configs = _recorded()
+    complete = [k for k in sorted(readings) if len(readings[k]) == len(GROUPS)
+                and len(commands.get(k, {})) == len(SECTIONS)]
+    assert complete and complete[0] == 0 and len(complete) > 1000
+    assert complete == list(range(len(complete))), 'the golden bag has a gap'
+    executor = make_executor('events', ros_context)
+    nodes = {}
+    for section_id in SECTIONS:
+        config = configs[section_id]
+        values = {name: getattr(config, name) for name in CONFIG_PARAMETERS}
+        values.update(chip=config.chip, n_modes=int(config.n_modes),
+                      initial_power_w=float(commands[0][section_id].power_w))
+        nodes[section_id] = SectionController(
+            section_id, context=ros_context,
+            parameter_overrides=[Parameter(n, value=v) for n, v in values.items()])
+        executor.add_node(nodes[section_id])
+    player = Node('golden_player', context=ros_context)
+    executor.add_node(player)
+    publishers = {names.photocurrents(g): player.create_publisher(
+        Photocurrents, names.photocurrents(g), qos.LOCKSTEP) for g in GROUPS}
+    answers = {}
+
+    def on_command(msg):
+        answers.setdefault(int(msg.sample), {})[msg.section_id] = msg
+    for section_id in SECTIONS:
+        player.create_subscription(HeaterCommand, names.heater_command(section_id), on_command,
+                                   qos.LOCKSTEP)
+    try:
+        for node in nodes.values():
+            node.trigger_configure()
+        assert spin_until(executor, lambda: all(
+            p.get_subscription_count() >= 1 for p in publishers.values()) and all(
+            player.count_publishers(names.heater_command(s)) >= 1 for s in SECTIONS))
+        mismatches = []
+        for k in complete:
+            for section_id, node in nodes.items():
+                recorded = states.get(k, {}).get(section_id)
+                if recorded is None:
+                    continue  # telemetry not recorded for k: keep what the node has
+                if bool(recorded.active) != node.active:
+                    (node.trigger_activate if recorded.active else node.trigger_deactivate)()
+                if (node.get_parameter('target_pr').value, node.get_parameter('slope').value) \
+                        != (recorded.target_pr, recorded.slope):
+                    node.set_parameters_atomically([
+                        Parameter('target_pr', value=float(recorded.target_pr)),
+                        Parameter('slope', value=int(recorded.slope))])
+            for topic, msg in readings[k]:
+                publishers[topic].publish(msg)
+            assert spin_until(executor, lambda: len(answers.get(k, {})) == len(SECTIONS),
+                              timeout_s=5.0, step_s=0.01), f'sample {k}: {answers.get(k)}'
+            for section_id in SECTIONS:
+                got, want = answers[k][section_id], commands[k][section_id]
+                if (got.power_w, got.voltage_v, got.active) != \
+                        (want.power_w, want.voltage_v, want.active):
+                    mismatches.append((k, section_id, got.power_w, want.power_w))
+            answers.pop(k)
+        assert not mismatches, f'{len(mismatches)} commands differ, first {mismatches[:5]}'
+    finally:
+        executor.shutdown()
+        for node in [*nodes.values(), player]:
+            node.destroy_node()
+
+
+def _run_readings(structure):
+    """Every complete sample of the golden bag's output detectors and receivers."""
+    from mvm_orchestrator.analysis import RunReadings
+    from photonic_interfaces.msg import ReceiverReadings
+    from photonic_mesh.chip import detector_group
+    import numpy as np
+    outputs = structure.output_detectors
+    groups = sorted({detector_group(d) for d in outputs})
+    types = {names.photocurrents(g): Photocurrents for g in groups}
+    types[names.RECEIVERS] = ReceiverReadings
+    per_sample = {}
+    for topic, _, data in iter_messages(open_bag(GOLDEN), types):
+        msg = deserialize_message(data, types[topic])
+        entry = per_sample.setdefault(int(msg.sample), {'laser_on': bool(msg.laser_on)})
+        if isinstance(msg, ReceiverReadings):
+            entry['rx'] = np.array([msg.g_plus_a, msg.g_minus_a, msg.h_plus_a, msg.h_minus_a])
+        else:
+            entry.update(zip(msg.detector_ids, msg.currents_a))
+    complete = sorted(k for k, e in per_sample.items()
+                      if 'rx' in e and all(d in e for d in outputs))
+    return RunReadings(
+        samples=np.array(complete),
+        laser_on=np.array([per_sample[k]['laser_on'] for k in complete]),
+        outputs_a=np.array([[per_sample[k][d] for d in outputs] for k in complete]),
+        receivers_a=np.array([per_sample[k]['rx'] for k in complete]))
+
+
+def test_the_golden_run_s_metrics_come_back_from_its_raw_readings():
+    """Offsets and every product recomputed from the bag's photocurrents, not its results."""
+    import json
+    import numpy as np
+    from mvm_orchestrator.analysis import replay_products
+    from mvm_orchestrator.orchestrator import _parameter_table
+    from photonic_mesh.chip import make_structure
+    from photonic_mesh.mesh import decompose, MeshPhases
+    from photonic_mesh.mvm import combined_errors, known_receiver_chi
+    from photonic_mesh.mzi import mzi_transfer
+    report = json.loads((GOLDEN / 'report.json').read_text())
+    gate = mzi_transfer(0.15 * np.pi, 1.8 * np.pi)
+    structure = make_structure('paper')
+    run = _run_readings(structure)
+    calibration_samples = {n: d for n, d, _ in _parameter_table()}['calibration_samples']
+    last = report['program']['calibration_sample']
+    # Supplement 1: [1, 0] in, theta at pi/2 (the orchestrator's known state).
+    phases = decompose(gate)
+    known = known_receiver_chi(MeshPhases(phases.layout, np.array([np.pi / 2]), phases.phi,
+                                          np.zeros(2)), [1.0, 0.0])
+    products = [(np.array(p['applied_real']) + 1j * np.array(p['applied_imag']), *p['samples'])
+                for p in report['products']]
+    offsets, results = replay_products(run, gate, (last - calibration_samples + 1, last), known,
+                                       products)
+    assert np.allclose(offsets, report['program']['receiver_offsets_rad'], atol=1e-9)
+    for result, recorded in zip(results, report['products']):
+        assert np.allclose(result.measured_ratios, recorded['measured_power_ratios'], atol=1e-9)
+        assert np.allclose(result.errors.phase_errors, recorded['phase_errors'], atol=1e-9)
+    errors = combined_errors(results)
+    summary = report['summary']
+    assert len(results) == summary['products'] == 9
+    assert errors.power_bits == pytest.approx(summary['power_bits'], abs=1e-9)
+    assert errors.phase_bits == pytest.approx(summary['phase_bits'], abs=1e-9)
