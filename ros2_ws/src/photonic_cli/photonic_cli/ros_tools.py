@@ -444,13 +444,13 @@ def _node_missing(session: _Session, node: str, services: str, timeout_s: float)
     return message
 
 
-def _param_call(session: _Session, args: argparse.Namespace, service: str, request: Any) -> Any:
-    from rcl_interfaces import srv
+def _node_call(session: _Session, args: argparse.Namespace, kind: str, service: str,
+               service_type: Any, **fields: Any) -> Any:
+    """Call the node's ``<node>/<service>`` (one of its parameter or lifecycle services)."""
     node = _node_name(args.node)
-    service_type = {'list_parameters': srv.ListParameters, 'get_parameters': srv.GetParameters,
-                    'set_parameters': srv.SetParameters}[service]
+    request = service_type.Request(**fields)
     return session.call(service_type, f'{node}/{service}', request, args.timeout,
-                        _node_missing(session, node, 'parameter', args.timeout))
+                        _node_missing(session, node, kind, args.timeout))
 
 
 @_command
@@ -459,7 +459,7 @@ def param_list(args: argparse.Namespace) -> int:
     from rcl_interfaces.srv import ListParameters
     _node_name(args.node)
     with _Session() as session:
-        response = _param_call(session, args, 'list_parameters', ListParameters.Request())
+        response = _node_call(session, args, 'parameter', 'list_parameters', ListParameters)
     _print_lines([f'  {name}' for name in sorted(response.result.names)])
     return 0
 
@@ -483,8 +483,8 @@ def param_get(args: argparse.Namespace) -> int:
     from rclpy.parameter import parameter_value_to_python
     node = _node_name(args.node)
     with _Session() as session:
-        response = _param_call(session, args, 'get_parameters',
-                               GetParameters.Request(names=[args.name]))
+        response = _node_call(session, args, 'parameter', 'get_parameters', GetParameters,
+                              names=[args.name])
     values, labels = list(response.values), _value_labels()
     if not values or values[0].type not in labels:
         raise ToolError(f'parameter {args.name!r} is not set on {node}')
@@ -504,23 +504,13 @@ def param_set(args: argparse.Namespace) -> int:
     parse_yaml(args.value, 'the value')  # get_parameter_value lets some YAML errors through
     value = get_parameter_value(args.value)
     with _Session() as session:
-        response = _param_call(session, args, 'set_parameters', SetParameters.Request(
-            parameters=[Parameter(name=args.name, value=value)]))
+        response = _node_call(session, args, 'parameter', 'set_parameters', SetParameters,
+                              parameters=[Parameter(name=args.name, value=value)])
     result = response.results[0]
     if not result.successful:
         raise ToolError(f'setting {args.name} on {node} failed: {result.reason or "refused"}')
     _print_lines(['Set parameter successful' + (f': {result.reason}' if result.reason else '')])
     return 0
-
-
-def _lifecycle_call(session: _Session, args: argparse.Namespace, service: str,
-                    request: Any) -> Any:
-    from lifecycle_msgs import srv
-    node = _node_name(args.node)
-    service_type = {'get_state': srv.GetState, 'change_state': srv.ChangeState,
-                    'get_available_transitions': srv.GetAvailableTransitions}[service]
-    return session.call(service_type, f'{node}/{service}', request, args.timeout,
-                        _node_missing(session, node, 'lifecycle', args.timeout))
 
 
 @_command
@@ -529,7 +519,7 @@ def lifecycle_get(args: argparse.Namespace) -> int:
     from lifecycle_msgs.srv import GetState
     _node_name(args.node)
     with _Session() as session:
-        state = _lifecycle_call(session, args, 'get_state', GetState.Request()).current_state
+        state = _node_call(session, args, 'lifecycle', 'get_state', GetState).current_state
     _print_lines([f'{state.label} [{state.id}]'])
     return 0
 
@@ -540,17 +530,17 @@ def lifecycle_set(args: argparse.Namespace) -> int:
     from lifecycle_msgs.srv import ChangeState, GetAvailableTransitions, GetState
     node = _node_name(args.node)
     with _Session() as session:
-        available = _lifecycle_call(session, args, 'get_available_transitions',
-                                    GetAvailableTransitions.Request()).available_transitions
+        available = _node_call(session, args, 'lifecycle', 'get_available_transitions',
+                               GetAvailableTransitions).available_transitions
         chosen = [t.transition for t in available
                   if args.transition in (t.transition.label, str(t.transition.id))]
         if not chosen:
-            state = _lifecycle_call(session, args, 'get_state', GetState.Request())
+            state = _node_call(session, args, 'lifecycle', 'get_state', GetState)
             allowed = ', '.join(f'{t.transition.label} [{t.transition.id}]' for t in available)
             raise ToolError(f'{node} cannot {args.transition!r} from state '
                             f'{state.current_state.label!r}; allowed: {allowed or "none"}')
-        response = _lifecycle_call(session, args, 'change_state',
-                                   ChangeState.Request(transition=chosen[0]))
+        response = _node_call(session, args, 'lifecycle', 'change_state', ChangeState,
+                              transition=chosen[0])
     if not response.success:
         raise ToolError(f'transition {chosen[0].label!r} of {node} failed')
     _print_lines(['Transitioning successful'])
