@@ -49,7 +49,9 @@ def run(n_modes: int, profile: str, folder: Path, timeout_s: float) -> dict:
                           timeout=timeout_s + 120)
     wall = time.monotonic() - start
     if done.returncode != 0:
-        return {'failed': (done.stderr or done.stdout).strip().splitlines()[-1], 'wall_s': wall}
+        lines = (done.stdout + done.stderr).strip().splitlines()
+        errors = [line for line in lines if 'error' in line] or lines[-1:]
+        return {'failed': errors[0], 'wall_s': wall}
     return {**json.loads(report.read_text()), 'wall_s': wall}
 
 

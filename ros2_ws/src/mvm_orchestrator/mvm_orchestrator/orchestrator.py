@@ -103,7 +103,8 @@ def _parameter_table() -> list[tuple[str, Any, Any]]:
         ('seed', 0, descriptor('Seed of the calibration-vector chooser.',
                                int_range=(0, 2 ** 31 - 1))),
         ('lock_timeout_s', 120.0, descriptor(
-            'Wall-clock limit for the mesh to lock (s); goals may ask for less.',
+            'Wall-clock limit (s) for the mesh to lock and for every wait on chip samples; '
+            'goals may ask for less.',
             float_range=(0.1, 3600.0))),
         ('service_timeout_s', 10.0, descriptor(
             'Wall-clock limit for one service call of the graph (s).',
@@ -390,7 +391,8 @@ class Orchestrator(Node):
         start = self.monitor.latest_sample if after is None else max(
             after, self.monitor.latest_sample)
         collection = self.monitor.collect(count, start, self._executor, laser_on)
-        timeout = float(self._param('service_timeout_s')) + count * 0.1
+        # A limit, not an estimate: a 16 x 16 graph steps a few samples per second.
+        timeout = float(self._param('lock_timeout_s'))
         try:
             return await self._await_in_slices(collection, timeout,
                                                f'collecting {count} samples', goal)
@@ -569,6 +571,10 @@ class Orchestrator(Node):
             goal_handle.publish_feedback(feedback)
         try:
             self.programmed = None
+            # A large graph's chip starts only once every section and observer is
+            # connected, which can take minutes.
+            await self._until(lambda: self.monitor.latest_sample >= 0, timeout,
+                              'waiting for the chip to publish', goal_handle)
             await self._ensure_dark()
             start = self.monitor.latest_sample
             locked = await self._lock(plan, timeout, goal_handle, publish_feedback)
