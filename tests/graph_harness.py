@@ -11,6 +11,8 @@ from __future__ import annotations
 
 from pathlib import Path
 import shutil
+import signal
+import subprocess
 from typing import Any, Callable
 
 import numpy as np
@@ -33,6 +35,25 @@ def photonic() -> str:
     path = shutil.which('photonic')
     assert path, 'photonic is not on PATH (source scripts/env.sh)'
     return path
+
+
+def start_up(config: Path, log: Path, *extra: str) -> subprocess.Popen:
+    """Start ``photonic up CONFIG`` with its output in ``log``."""
+    with open(log, 'wb') as output:
+        return subprocess.Popen([photonic(), 'up', str(config), *extra], stdout=output,
+                                stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
+
+
+def stop(process: subprocess.Popen, timeout_s: float = 60.0) -> int:
+    """End ``photonic up``: SIGINT (it stops its children), SIGKILL after ``timeout_s``."""
+    if process.poll() is None:
+        process.send_signal(signal.SIGINT)
+        try:
+            process.wait(timeout_s)
+        except subprocess.TimeoutExpired:
+            process.kill()
+            process.wait(10)
+    return process.returncode
 
 
 def mvm_config(name: str, folder: Path) -> Path:

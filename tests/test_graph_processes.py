@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 from rclpy.node import Node
 
-from graph_harness import CONFIG_DIR, photonic
+from graph_harness import CONFIG_DIR, photonic, start_up
 from photonic_interfaces.msg import GroundTruth, HeaterCommand, SectionState
 from photonic_mesh.chip import make_structure
 from photonic_ros import names, qos
@@ -56,12 +56,6 @@ class Recorder(Node):
 
     def _on_state(self, msg):
         self.states[msg.section_id] = msg
-
-
-def start_up(config: Path, log: Path, *extra: str) -> subprocess.Popen:
-    with open(log, 'wb') as output:
-        return subprocess.Popen([photonic(), 'up', str(config), *extra], stdout=output,
-                                stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
 
 
 def spin_while_running(executor, process, timeout_s, recorder=None):

@@ -7,8 +7,6 @@ products of the paper's Fig. 8, bad products, preemption, cancel.
 """
 
 import math
-import signal
-import subprocess
 import time
 from types import SimpleNamespace
 
@@ -19,7 +17,7 @@ from action_msgs.msg import GoalStatus
 from rclpy.action import ActionClient
 from rclpy.node import Node
 
-from graph_harness import mvm_config, photonic
+from graph_harness import mvm_config, start_up, stop
 from photonic_interfaces.action import ProgramMesh
 from photonic_interfaces.msg import SectionState
 from photonic_interfaces.srv import MatrixVectorProduct
@@ -34,17 +32,6 @@ pytestmark = pytest.mark.ros
 
 PAPER_GATE = mzi_transfer(0.15 * np.pi, 1.8 * np.pi)
 SECTIONS = make_structure('paper').section_ids
-
-
-def _stop(process: subprocess.Popen) -> int:
-    if process.poll() is None:
-        process.send_signal(signal.SIGINT)
-        try:
-            process.wait(60)
-        except subprocess.TimeoutExpired:
-            process.kill()
-            process.wait(10)
-    return process.returncode
 
 
 class Client:
@@ -110,9 +97,7 @@ def graph(tmp_path_factory):
     tmp = tmp_path_factory.mktemp('orchestrator')
     config = mvm_config('paper_mvm', tmp)
     log = tmp / 'up.log'
-    with open(log, 'wb') as output:
-        process = subprocess.Popen([photonic(), 'up', str(config)], stdout=output,
-                                   stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
+    process = start_up(config, log)
     context = rclpy.Context()
     rclpy.init(context=context)
     client = Client(context)
@@ -121,7 +106,7 @@ def graph(tmp_path_factory):
     finally:
         client.close()
         rclpy.try_shutdown(context=context)
-        code = _stop(process)
+        code = stop(process)
         assert code == 0, log.read_text()[-3000:]
 
 

@@ -9,7 +9,7 @@ import subprocess
 
 import pytest
 
-from graph_harness import mvm_config, photonic
+from graph_harness import mvm_config, photonic, start_up, stop
 
 pytestmark = pytest.mark.ros
 
@@ -98,10 +98,7 @@ def test_a_recorder_killed_mid_run_leaves_a_readable_bag(tmp_path, fastdds_shm_c
     import time
     from photonic_ros.bag import recover
     log = tmp_path / 'up.log'
-    with open(log, 'wb') as output:
-        process = subprocess.Popen([photonic(), 'up', str(mvm_config('paper_mvm', tmp_path))],
-                                   stdout=output, stderr=subprocess.STDOUT,
-                                   stdin=subprocess.DEVNULL)
+    process = start_up(mvm_config('paper_mvm', tmp_path), log)
     try:
         deadline = time.monotonic() + 120
         pid = None
@@ -120,9 +117,7 @@ def test_a_recorder_killed_mid_run_leaves_a_readable_bag(tmp_path, fastdds_shm_c
         os.kill(pid, signal.SIGKILL)
         process.wait(60)
     finally:
-        if process.poll() is None:
-            process.send_signal(signal.SIGINT)
-            process.wait(60)
+        stop(process)
     text = log.read_text()
     assert process.returncode == 1 and 'orchestrator (exit -9) stopped' in text, text[-3000:]
     (bag,) = list((tmp_path / 'bags').iterdir())

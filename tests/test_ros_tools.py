@@ -21,7 +21,7 @@ import time
 import pytest
 import yaml
 
-from graph_harness import CONFIG_DIR, photonic
+from graph_harness import CONFIG_DIR, photonic, start_up, stop
 
 pytestmark = pytest.mark.ros
 
@@ -92,22 +92,14 @@ def graph(tmp_path_factory):
     document['chip'].update(clock_mode='realtime', sample_rate_hz=CHIP_RATE_HZ)
     config = folder / 'paper_gate_realtime.yaml'
     config.write_text(yaml.safe_dump(document, sort_keys=False))
-    with open(folder / 'up.log', 'wb') as output:
-        process = subprocess.Popen([photonic(), 'up', str(config), '--log-dir', str(folder)],
-                                   stdout=output,
-                                   stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
+    process = start_up(config, folder / 'up.log', '--log-dir', str(folder))
     try:
         # Ready once a controller answers through the tools themselves.
         ready = tool('lifecycle', 'get', '/mesh/mzi_c0_r0_theta', '--timeout', '30')
         assert ready.code == 0 and ready.out.strip() == 'active [3]', ready
         yield process
     finally:
-        process.send_signal(signal.SIGINT)
-        try:
-            process.wait(30)
-        except subprocess.TimeoutExpired:
-            process.kill()
-            process.wait(10)
+        stop(process, 30.0)
 
 
 def test_topic_list_shows_the_graph_topics_with_types(graph):

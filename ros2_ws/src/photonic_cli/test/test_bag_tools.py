@@ -507,17 +507,11 @@ class FakeSections(Node):
         return [s for kind, g, s in self.events if kind == 'reading' and g == group]
 
 
-def test_lockstep_play_waits_for_every_answer_before_the_next_sample(tmp_path, ros_context,
-                                                                     spin_until):
-    samples = 20
-    bag = tmp_path / 'lockstep'
-    lockstep_bag(bag, samples)
-    before = snapshot(bag)
-    sections = FakeSections(ros_context)
+def play_into(ros_context, spin_until, sections, function, *args):
+    """Run a player (``Background(function, *args)``) to its end, ``sections`` answering."""
     executor = make_executor('events', ros_context)
     executor.add_node(sections)
-    player = Background(bag_tools.play, parse(['play', str(bag), '--lockstep',
-                                               '--deadline', '5']))
+    player = Background(function, *args)
     try:
         assert spin_until(executor, lambda: player.done, 45.0, 0.01), 'lockstep did not end'
     finally:
@@ -525,6 +519,18 @@ def test_lockstep_play_waits_for_every_answer_before_the_next_sample(tmp_path, r
         executor.shutdown()
         sections.destroy_node()
     assert player.error is None, repr(player.error)
+    return player
+
+
+def test_lockstep_play_waits_for_every_answer_before_the_next_sample(tmp_path, ros_context,
+                                                                     spin_until):
+    samples = 20
+    bag = tmp_path / 'lockstep'
+    lockstep_bag(bag, samples)
+    before = snapshot(bag)
+    sections = FakeSections(ros_context)
+    player = play_into(ros_context, spin_until, sections, bag_tools.play,
+                       parse(['play', str(bag), '--lockstep', '--deadline', '5']))
     report = player.result
     # /clock and both groups, one sample at a time; answers and others not played.
     assert (report.samples, report.messages) == (samples, 3 * samples + 1)
@@ -545,18 +551,9 @@ def test_lockstep_play_ends_with_a_deadline_error_when_an_answer_is_missing(
     bag = tmp_path / 'missing'
     lockstep_bag(bag, 12, answers=False)
     sections = FakeSections(ros_context, silent_from=5)
-    executor = make_executor('events', ros_context)
-    executor.add_node(sections)
     answers = [f'/mesh/{s}/heater_command' for s in SECTIONS]
-    player = Background(lambda stop: bag_tools.main(
+    player = play_into(ros_context, spin_until, sections, lambda stop: bag_tools.main(
         ['play', str(bag), '--lockstep', '--deadline', '0.5', '--answer-topics', *answers]))
-    try:
-        assert spin_until(executor, lambda: player.done, 45.0, 0.01), 'lockstep did not end'
-    finally:
-        player.join()
-        executor.shutdown()
-        sections.destroy_node()
-    assert player.error is None, repr(player.error)
     assert player.result == 1
     err = capfd.readouterr().err
     assert err == ('photonic bag play: error: sample 5: no answer within the 0.5 s deadline '
@@ -570,17 +567,8 @@ def test_lockstep_play_does_not_await_answers_to_a_sample_missing_an_input(
     bag = tmp_path / 'lost'
     lockstep_bag(bag, 8, lost=(4,))  # the sections read gen_r0: they cannot answer sample 4
     sections = FakeSections(ros_context)
-    executor = make_executor('events', ros_context)
-    executor.add_node(sections)
-    player = Background(bag_tools.play, parse(['play', str(bag), '--lockstep', '--deadline',
-                                               '5']))
-    try:
-        assert spin_until(executor, lambda: player.done, 45.0, 0.01), 'lockstep did not end'
-    finally:
-        player.join()
-        executor.shutdown()
-        sections.destroy_node()
-    assert player.error is None, repr(player.error)
+    player = play_into(ros_context, spin_until, sections, bag_tools.play,
+                       parse(['play', str(bag), '--lockstep', '--deadline', '5']))
     assert (player.result.samples, player.result.incomplete_samples) == (8, 1)
     assert sections.readings('mzi_c0_r0') == list(range(8))
     assert ('answer', 'fake_a', 4) not in sections.events
