@@ -520,13 +520,18 @@ class Orchestrator(Node):
         output = unitary @ plan.calibration_vector
         goal_chi = relative_phases(output)
         amplitudes = receiver_amplitudes(np.abs(output) ** 2)
+        average = int(self._param('average_samples'))
         wanted = goal_chi + offsets
-        targets: dict[str, tuple[float, int]] = {}
-        for _ in range(2):
-            targets = dict(zip(self._screen, screen_setpoints(wanted, amplitudes)))
-            await self._lock(plan, timeout, goal, screen=targets)
-            chi, _ = await self._receiver_phases(int(self._param('average_samples')), goal)
-            wanted = wanted + wrap_phase(goal_chi + offsets - chi)
+        targets = dict(zip(self._screen, screen_setpoints(wanted, amplitudes)))
+        await self._lock(plan, timeout, goal, screen=targets)
+        chi, _ = await self._receiver_phases(average, goal)
+        # The correction pass: only the screen's targets change.
+        wanted = wanted + wrap_phase(goal_chi + offsets - chi)
+        targets = dict(zip(self._screen, screen_setpoints(wanted, amplitudes)))
+        await self._set_targets(targets)
+        await self._wait_settled(self._pr_sections + self._screen, timeout,
+                                 'locking the output screen', goal)
+        chi, _ = await self._receiver_phases(average, goal)
         return targets, chi - offsets
 
     def _estimate_unitary(self, plan: ProgrammingPlan) -> np.ndarray:
