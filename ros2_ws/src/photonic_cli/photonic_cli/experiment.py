@@ -67,12 +67,15 @@ class GroundTruthLog:
     def __init__(self) -> None:
         self.screen: dict[int, np.ndarray] = {}
         self.latest: Any = None
+        self._screen_heaters: list[int] | None = None  # found in the first message
 
     def on_message(self, msg: Any) -> None:
         """Store one GroundTruth message."""
         self.latest = msg
-        ids = list(msg.heater_ids)
-        screen = [i for i, h in enumerate(ids) if h.startswith('out_r')]
+        if self._screen_heaters is None:
+            self._screen_heaters = [i for i, h in enumerate(msg.heater_ids)
+                                    if h.startswith('out_r')]
+        screen = self._screen_heaters
         if screen and not np.any(np.asarray(msg.heater_powers_w)[screen]):
             self.screen[int(msg.sample)] = np.asarray(msg.heater_phases_rad)[screen]
             if len(self.screen) > self.KEEP_SAMPLES:
