@@ -80,6 +80,20 @@ class Client:
         outcome = self.wait(handle.get_result_async(), 120, 'programming')
         return outcome.status, outcome.result, feedback
 
+    def set_parameter(self, name, value):
+        """Set one of the orchestrator's parameters through its parameter service."""
+        from rcl_interfaces.srv import SetParameters
+        from rclpy.parameter import Parameter
+        client = self.node.create_client(SetParameters, '/orchestrator/set_parameters')
+        try:
+            self.spin_until(client.service_is_ready, 30, 'the parameter service')
+            request = SetParameters.Request(
+                parameters=[Parameter(name, value=value).to_parameter_msg()])
+            response = self.wait(client.call_async(request), 10, f'setting {name}')
+            assert response.results[0].successful, response.results[0].reason
+        finally:
+            self.node.destroy_client(client)
+
     def multiply(self, vector):
         vector = np.asarray(vector, dtype=complex)
         self.spin_until(self.multiply_client.service_is_ready, 30, 'the multiply service')
@@ -202,8 +216,14 @@ def test_after_bad_products_the_mesh_still_multiplies(graph):
 def test_a_new_goal_preempts_the_running_one(graph):
     client = graph.client
     other = mzi_transfer(0.3 * np.pi, 1.5 * np.pi)
-    first = client.send(PAPER_GATE)
-    second = client.send(other)
+    # A long receiver calibration (20000 samples, seconds of lockstep) keeps the
+    # first goal running when the second arrives, however fast it locks.
+    client.set_parameter('calibration_samples', 20000)
+    try:
+        first = client.send(PAPER_GATE)
+        second = client.send(other)
+    finally:
+        client.set_parameter('calibration_samples', 200)
     first_outcome = client.wait(first.get_result_async(), 120, 'the preempted goal')
     second_outcome = client.wait(second.get_result_async(), 120, 'the new goal')
     assert first_outcome.status == GoalStatus.STATUS_ABORTED
