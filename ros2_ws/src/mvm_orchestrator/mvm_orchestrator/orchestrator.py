@@ -153,7 +153,7 @@ class Orchestrator(Node):
         self._screen = self.structure.screen_section_ids
         self._set_power = {s: self.create_client(SetPower, names.set_power(s),
                                                  callback_group=self._group)
-                           for s in self._screen}
+                           for s in sections}
         self._set_target = {s: self.create_client(SetTarget, names.set_target(s),
                                                   callback_group=self._group)
                             for s in sections}
@@ -305,22 +305,24 @@ class Orchestrator(Node):
                 raise OrchestratorError(f'{section_id} refused its target: {response.message}')
         self._targets.update(targets)
 
-    async def _screen_off(self) -> int:
-        """Open the screen's loops and turn its heaters off (the output reference).
+    async def _hold_at(self, powers: dict[str, float]) -> int:
+        """Open these sections' loops and hold each at a heater power (W).
 
-        Returns the first sample every screen section reported at 0 W.
+        Returns the first sample every one of them reported at its power.
         """
-        await self._set_active(self._screen, False)
-        futures = [self._call(self._set_power[s], SetPower.Request(power_w=0.0),
-                              f'set_power of {s}') for s in self._screen]
-        for section_id, response in zip(self._screen, await self._gather(futures)):
+        sections = tuple(powers)
+        await self._set_active(sections, False)
+        futures = [self._call(self._set_power[s], SetPower.Request(power_w=float(w)),
+                              f'set_power of {s}') for s, w in powers.items()]
+        for section_id, response in zip(sections, await self._gather(futures)):
             if not response.success:
-                raise OrchestratorError(f'{section_id} refused power 0: {response.message}')
+                raise OrchestratorError(f'{section_id} refused power {powers[section_id]}: '
+                                        f'{response.message}')
         states = self.monitor.states
-        await self._until(lambda: all(states[s].heater_power_w == 0.0 for s in self._screen),
+        await self._until(lambda: all(states[s].heater_power_w == powers[s] for s in sections),
                           float(self._param('service_timeout_s')),
-                          'waiting for the screen sections to report 0 W')
-        return max(int(states[s].sample) for s in self._screen)
+                          f'waiting for {", ".join(sections)} to report their powers')
+        return max(int(states[s].sample) for s in sections)
 
     async def _set_active(self, sections: tuple[str, ...], active: bool) -> None:
         verb = 'activate' if active else 'deactivate'
@@ -484,6 +486,9 @@ class Orchestrator(Node):
         if paper:
             # Supplement 1: [1, 0] in, theta at PR(C) = 1/2 (theta = pi/2), chi_C = 0.
             theta = 'mzi_c0_r0_theta'
+            # Where psi makes the calibration vector: the climb to PR(A) = 1 may end a
+            # period away, and psi's crosstalk onto the gate grows with its power.
+            psi_power = float(self.monitor.states[PSI].heater_power_w)
             await self._set_active(('mzi_c0_r0_phi',), False)
             await self._set_targets({PSI: (1.0, 1), theta: (0.5, 1)})
             await self._wait_settled((PSI, theta), timeout, 'Supplement 1 state', goal)
@@ -491,13 +496,14 @@ class Orchestrator(Node):
                                       phases.phi.copy(), np.zeros(2))
             known = known_receiver_chi(known_phases, [1.0, 0.0])
         else:
-            # The screen off moves the mesh by crosstalk: its loops settle again.
-            off = await self._screen_off()
+            # The screen off (the output reference) moves the mesh by crosstalk: it settles.
+            off = await self._hold_at({s: 0.0 for s in self._screen})
             await self._wait_settled(self._pr_sections, timeout, 'mesh with the screen off',
                                      goal, after=off)
             known = known_receiver_chi(phases, plan.calibration_vector)
         chi, sample = await self._receiver_phases(int(self._param('calibration_samples')), goal)
         if paper:
+            await self._hold_at({PSI: psi_power})
             await self._lock(plan, timeout, goal)
         return receiver_offsets(chi[None, :], known), sample
 
