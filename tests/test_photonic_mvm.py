@@ -91,7 +91,11 @@ def _read_both(bag):
 
 
 def test_a_recorder_killed_mid_run_leaves_a_readable_bag(tmp_path, fastdds_shm_cleanup):
-    """SIGKILL the orchestrator (its recorder with it) while it records; recover the bag."""
+    """SIGKILL the orchestrator's recorder process while it records; recover the bag.
+
+    The orchestrator then stops (a run does not go on without its record), so
+    photonic up stops the graph.
+    """
     import os
     import re
     import signal
@@ -105,7 +109,7 @@ def test_a_recorder_killed_mid_run_leaves_a_readable_bag(tmp_path, fastdds_shm_c
         while True:
             assert process.poll() is None, log.read_text()[-3000:]
             assert time.monotonic() < deadline, 'no bag of 2 MB within 120 s'
-            found = re.search(r'started orchestrator \(pid (\d+)\)', log.read_text())
+            found = re.search(r'recorder pid (\d+)\)', log.read_text())
             pid = int(found.group(1)) if found else None
             files = list((tmp_path / 'bags').glob('*/*.mcap'))
             if pid and files and files[0].stat().st_size > 2_000_000:
@@ -119,7 +123,8 @@ def test_a_recorder_killed_mid_run_leaves_a_readable_bag(tmp_path, fastdds_shm_c
     finally:
         stop(process)
     text = log.read_text()
-    assert process.returncode == 1 and 'orchestrator (exit -9) stopped' in text, text[-3000:]
+    assert process.returncode == 1 and 'orchestrator (exit 1) stopped' in text, text[-3000:]
+    assert 'the recorder exited (-9) during the run' in text
     (bag,) = list((tmp_path / 'bags').iterdir())
     report = recover(bag)
     rosbags_counts, mcap_counts, samples = _read_both(bag)

@@ -34,6 +34,6 @@ setup(
     description='Thin ROS glue shared by the nodes: topic names, QoS profiles, the node runner.',
     license='Apache-2.0',
     entry_points={
-        'console_scripts': [],
+        'console_scripts': ['recorder = photonic_ros.recorder:main'],
     },
 )

@@ -3,7 +3,8 @@
 The orchestrator node (action, services, clients) runs on a multi-threaded
 executor so its async callbacks interleave; the monitor node with every
 high-rate subscription runs on an EventsExecutor in a second thread; both
-stop on SIGINT/SIGTERM through the same flag.
+stop on SIGINT/SIGTERM through the same flag. The run's recorder is a child
+process (``photonic_ros.recorder``), closed after the nodes stop.
 """
 
 from __future__ import annotations
@@ -11,15 +12,15 @@ from __future__ import annotations
 from datetime import datetime, timezone
 from pathlib import Path
 import re
+import signal
+import subprocess
+import sys
 import threading
-import time
-from typing import Any
 
 import rclpy
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.signals import SignalHandlerOptions
 from photonic_ros import names
-from photonic_ros.bag import Recorder
 from photonic_ros.runner import make_executor, spin_until_stopped, StopFlag
 
 from .orchestrator import Orchestrator
@@ -27,60 +28,26 @@ from .orchestrator import Orchestrator
 SPIN_STEP_S = 0.1
 
 
-def spin_orchestrator(node: Orchestrator, stop: StopFlag, extra_nodes: tuple[Any, ...] = (),
-                      context: Any = None) -> None:
-    """Spin the orchestrator and its monitor (plus ``extra_nodes``) until ``stop``."""
-    executor = MultiThreadedExecutor(num_threads=4, context=context)
+def spin_orchestrator(node: Orchestrator, stop: StopFlag) -> None:
+    """Spin the orchestrator and its monitor until ``stop``."""
+    executor = MultiThreadedExecutor(num_threads=4)
     executor.add_node(node)
     node.attach(executor)
-    events = make_executor('events', context)
+    events = make_executor('events')
     events.add_node(node.monitor)
-    recorder_events = make_executor('events', context)
-    for extra in extra_nodes:
-        recorder_events.add_node(extra)
-
-    threads = [threading.Thread(target=spin_until_stopped,
-                                args=(e, context, SPIN_STEP_S, stop), name=name, daemon=True)
-               for e, name in ((events, 'orchestrator_monitor'), (recorder_events, 'recorder'))]
-    for thread in threads:
-        thread.start()
+    thread = threading.Thread(target=spin_until_stopped,
+                              args=(events, None, SPIN_STEP_S, stop),
+                              name='orchestrator_monitor', daemon=True)
+    thread.start()
     try:
-        spin_until_stopped(executor, context, SPIN_STEP_S, stop)
+        spin_until_stopped(executor, None, SPIN_STEP_S, stop)
     finally:
         stop.stop = True
-        for thread in threads:
-            thread.join(timeout=5.0)
-        _drain(recorder_events, extra_nodes)
+        thread.join(timeout=5.0)
         executor.shutdown()
         events.shutdown()
-        recorder_events.shutdown()
-        for extra in extra_nodes:
-            extra.destroy_node()
         node.monitor.destroy_node()
         node.destroy_node()
-
-
-def _drain(executor: Any, recorders: tuple[Any, ...], quiet_s: float = 0.5,
-           limit_s: float = 30.0) -> None:
-    """Write what the recorders' readers still hold: a lagging recorder loses nothing at exit.
-
-    Stops once a spin of ``quiet_s`` brings no message, or after ``limit_s``.
-    """
-    if not recorders:
-        return
-
-    def recorded() -> int:
-        return sum(sum(r.counts.values()) for r in recorders)
-    deadline = time.monotonic() + limit_s
-    last = -1
-    while time.monotonic() < deadline:
-        count = recorded()
-        if count == last:
-            return
-        last = count
-        quiet = time.monotonic() + quiet_s
-        while time.monotonic() < quiet:
-            executor.spin_once(timeout_sec=0.05)
 
 
 def bag_name(node: Orchestrator, run_name: str) -> str:
@@ -90,23 +57,59 @@ def bag_name(node: Orchestrator, run_name: str) -> str:
     return f'{stamp}_{node.chip_kind}{node.n_modes}x{node.n_modes}_{label}'
 
 
-def _recorders(node: Orchestrator) -> list[Recorder]:
-    if not node.get_parameter('record').value:
-        return []
-    directory = Path(node.get_parameter('bag_dir').value).expanduser()
-    directory.mkdir(parents=True, exist_ok=True)
-    path = directory / bag_name(node, str(node.get_parameter('run_name').value))
-    node.get_logger().info(f'recording every topic to {path}')
-    structure = node.structure
-    first = [names.photocurrents(g) for g in structure.detector_groups() if g != 'receivers']
-    first += [names.RECEIVERS] if structure.receiver_ids else []
-    for section_id in structure.all_section_ids:
-        first += [names.heater_command(section_id), names.section_state(section_id),
-                  names.section_config(section_id)]
-    # Keep all: DDS buffers while Python writes, so a busy recorder lags but loses
-    # nothing. The ground truth last: the chip's wait_for_observers starts on it.
-    return [Recorder(path, node_name='orchestrator_recorder', depth=0, first=first,
-                     last=[names.GROUND_TRUTH], context=node.context)]
+class RecorderProcess:
+    """The run's recorder, ``python -m photonic_ros.recorder``, in a process of its own.
+
+    A recorder in the orchestrator's process shares its GIL: at 16x16 (~500
+    messages per chip sample) that slowed the whole lockstep to ~1 sample/s.
+    If the recorder exits while the orchestrator runs, ``stop`` is set: a
+    run is not left going without its record.
+    """
+
+    def __init__(self, node: Orchestrator, stop: StopFlag) -> None:
+        directory = Path(node.get_parameter('bag_dir').value).expanduser()
+        directory.mkdir(parents=True, exist_ok=True)
+        self.path = directory / bag_name(node, str(node.get_parameter('run_name').value))
+        structure = node.structure
+        first = [names.photocurrents(g) for g in structure.detector_groups() if g != 'receivers']
+        first += [names.RECEIVERS] if structure.receiver_ids else []
+        for section_id in structure.all_section_ids:
+            first += [names.heater_command(section_id), names.section_state(section_id),
+                      names.section_config(section_id)]
+        # The ground truth last: the chip's wait_for_observers starts on it.
+        self.process = subprocess.Popen(
+            [sys.executable, '-m', 'photonic_ros.recorder', str(self.path),
+             '--node-name', 'orchestrator_recorder', '--exit-with-parent',
+             '--first', *first, '--last', names.GROUND_TRUTH], stdin=subprocess.DEVNULL)
+        self._logger = node.get_logger()
+        self._logger.info(f'recording every topic to {self.path} (recorder pid '
+                          f'{self.process.pid})')
+        self._stop = stop
+        self.died = False
+        threading.Thread(target=self._watch, name='recorder_watch', daemon=True).start()
+
+    def _watch(self) -> None:
+        code = self.process.wait()
+        if self._stop.stop:  # the run is ending: the recorder got its signal too
+            if code != 0:
+                self._logger.warning(f'the recorder exited with {code} while closing '
+                                     f'{self.path}')
+            return
+        self.died = True
+        self._logger.error(f'the recorder exited ({code}) during the run; what it wrote is '
+                           f'in {self.path} (photonic bag reindex makes it whole); stopping')
+        self._stop.stop = True
+
+    def close(self, timeout_s: float = 35.0) -> None:
+        """Ask the recorder to drain and close its bag (SIGINT), wait, then kill it."""
+        for sig, wait_s in ((signal.SIGINT, timeout_s), (signal.SIGKILL, 5.0)):
+            if self.process.poll() is not None:
+                return
+            self.process.send_signal(sig)
+            try:
+                self.process.wait(wait_s)
+            except subprocess.TimeoutExpired:
+                pass
 
 
 def main(args: list[str] | None = None) -> None:
@@ -114,10 +117,17 @@ def main(args: list[str] | None = None) -> None:
     stop = StopFlag()
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     stop.install()
+    recorder = None
     try:
         node = Orchestrator()
-        spin_orchestrator(node, stop, tuple(_recorders(node)))
+        if node.get_parameter('record').value:
+            recorder = RecorderProcess(node, stop)
+        spin_orchestrator(node, stop)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
+        if recorder is not None:
+            recorder.close()
         rclpy.try_shutdown()
+    if recorder is not None and recorder.died:
+        sys.exit(1)

@@ -169,6 +169,8 @@ class Orchestrator(Node):
                                              callback_group=self._group)
         self.programmed: Programmed | None = None
         self._targets: dict[str, tuple[float, int]] = {}
+        # Readings are taken only past this sample: the last one a change was seen in.
+        self._changed_at = -1
         self._latest_goal: Any = None     # the goal accepted last
         self._stop_requested: set[int] = set()
         self._busy = ''                   # what holds the mesh now ('' = nothing)
@@ -322,7 +324,16 @@ class Orchestrator(Node):
         await self._until(lambda: all(states[s].heater_power_w == powers[s] for s in sections),
                           float(self._param('service_timeout_s')),
                           f'waiting for {", ".join(sections)} to report their powers')
-        return max(int(states[s].sample) for s in sections)
+        return self._changed(max(int(states[s].sample) for s in sections))
+
+    def _changed(self, sample: int) -> int:
+        """Note that readings from ``sample`` on show the latest change; returns it.
+
+        The monitor's photocurrents can lag the sections' states, so the
+        latest reading it has may predate what a state already reported.
+        """
+        self._changed_at = max(self._changed_at, sample)
+        return sample
 
     async def _set_active(self, sections: tuple[str, ...], active: bool) -> None:
         verb = 'activate' if active else 'deactivate'
@@ -358,7 +369,7 @@ class Orchestrator(Node):
         if not response.success:
             raise OrchestratorError(f'the chip refused the input vector: {response.message}')
         applied = np.array(response.applied_real) + 1j * np.array(response.applied_imag)
-        return applied, int(response.first_sample)
+        return applied, self._changed(int(response.first_sample))
 
     def _settled(self, sections: tuple[str, ...], after: int) -> bool:
         states = self.monitor.states
@@ -377,21 +388,24 @@ class Orchestrator(Node):
     async def _wait_settled(self, sections: tuple[str, ...], timeout_s: float, what: str,
                             goal: Any = None, on_slice: Callable[[], None] | None = None,
                             after: int | None = None) -> int:
-        """Wait until every section is locked or saturated on a state past ``after``."""
+        """Wait until every section is locked or saturated on a state past ``after``.
+
+        Returns the sample of the last state that made it so.
+        """
         after = max(self.monitor.latest_sample, after if after is not None else -1)
         await self._until(lambda: self._settled(sections, after), timeout_s, what, goal,
                           on_slice)
-        return self.monitor.latest_sample
+        return self._changed(max(int(self.monitor.states[s].sample) for s in sections))
 
     async def _samples(self, count: int, laser_on: bool = True, goal: Any = None,
                        after: int | None = None) -> Reading:
-        """Mean reading of ``count`` samples past ``after`` (default: the latest seen).
+        """Mean reading of ``count`` samples past ``after``, the latest seen and the last change.
 
         The monitor can lag the chip; a change the chip reports the sample of
         passes that sample as ``after``.
         """
-        start = self.monitor.latest_sample if after is None else max(
-            after, self.monitor.latest_sample)
+        start = max(self.monitor.latest_sample, self._changed_at,
+                    -1 if after is None else after)
         collection = self.monitor.collect(count, start, self._executor, laser_on)
         # A limit, not an estimate: a 16 x 16 graph steps a few samples per second.
         timeout = float(self._param('lock_timeout_s'))
@@ -582,6 +596,7 @@ class Orchestrator(Node):
             goal_handle.publish_feedback(feedback)
         try:
             self.programmed = None
+            self._changed_at = -1  # a chip started again counts from 0
             # A large graph's chip starts only once every section and observer is
             # connected, which can take minutes.
             await self._until(lambda: self.monitor.latest_sample >= 0, timeout,

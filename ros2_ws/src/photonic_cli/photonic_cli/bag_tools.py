@@ -10,9 +10,10 @@ it; ``info`` and ``play`` also take one bare ``.mcap`` file.
 * ``info`` reads the files' summaries (statistics, schemas, channels) and
   ``metadata.yaml``: files, size, duration, start and end, message count and,
   per topic, type, count and serialization format.
-* ``record`` runs ``photonic_ros.bag.Recorder`` (keep-all subscriptions with
-  the QoS the publishers offer) until Ctrl-C, SIGTERM or ``--duration``, then
-  closes the bag, so it is complete (summary and final ``metadata.yaml``).
+* ``record`` runs ``photonic_ros.recorder.Recorder`` (raw keep-all
+  subscriptions with the QoS the publishers offer) until Ctrl-C, SIGTERM or
+  ``--duration``, writes what its readers still hold, then closes the bag, so
+  it is complete (summary and final ``metadata.yaml``).
   It never writes into an existing directory.
 * ``play`` publishes the recorded CDR bytes unchanged, in log-time order at
   the recorded pace divided by ``--rate``, each topic with the QoS its
@@ -63,10 +64,7 @@ from typing import Any, Callable, Iterable, Iterator, Optional, Sequence
 
 import yaml
 
-# As photonic_ros.bag has them; that module imports rclpy, which only the
-# commands that need it load.
-METADATA_FILE = 'metadata.yaml'
-MCAP_MAGIC = b'\x89MCAP0\r\n'
+from photonic_ros.bag import BagError, MCAP_MAGIC, METADATA_FILE
 SQLITE_MAGIC = b'SQLite format 3\x00'
 SCHEMA_ENCODINGS = ('ros2msg', 'ros2idl')
 CLOCK_TYPE = 'rosgraph_msgs/msg/Clock'
@@ -85,7 +83,7 @@ _SPIN_SLICE_S = 0.05
 _TYPE_NAME = re.compile(r'^[A-Za-z][A-Za-z0-9_]*/(msg/)?[A-Za-z][A-Za-z0-9_]*$')
 
 
-class BadBag(ValueError):
+class BadBag(BagError):
     """A bag that cannot be read or played; the message names the file and the problem."""
 
 
@@ -568,7 +566,7 @@ def run_record(args: argparse.Namespace, stop_event: Optional[threading.Event] =
     if directory.exists() or directory.is_symlink():
         return _fail('record', f'{directory} already exists: a bag is always written to a new '
                      'directory, nothing is overwritten')
-    from photonic_ros.bag import BagError, Recorder
+    from photonic_ros.recorder import drain, Recorder
     from photonic_ros.runner import make_executor
 
     context = _start_rclpy()
@@ -590,6 +588,7 @@ def run_record(args: argparse.Namespace, stop_event: Optional[threading.Event] =
                 if left <= 0:
                     break
                 executor.spin_once(timeout_sec=min(left, _SPIN_SLICE_S))
+            drain(executor, [recorder])
     except (BagError, OSError) as error:
         code = _fail('record', error)
     finally:
@@ -1204,7 +1203,7 @@ def run_play(args: argparse.Namespace, stop_event: Optional[threading.Event] = N
 
 def run_reindex(args: argparse.Namespace) -> int:
     """Run ``photonic bag reindex``: ``photonic_ros.bag.recover`` on a bag directory."""
-    from photonic_ros.bag import BagError, recover
+    from photonic_ros.bag import recover
     try:
         report = recover(args.bag)
     except BagError as error:

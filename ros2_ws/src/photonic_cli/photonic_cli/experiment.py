@@ -14,6 +14,7 @@ the screen's phases at zero drive at ``calibration_sample``.
 from __future__ import annotations
 
 import json
+import sys
 import threading
 import time
 from pathlib import Path
@@ -32,16 +33,45 @@ class ExperimentError(Exception):
     """The experiment could not be completed; the message says where."""
 
 
-def _wait(executor: Any, future: Any, timeout_s: float, what: str,
-          stop: threading.Event) -> Any:
+def _spin_until(executor: Any, condition: Any, timeout_s: float, what: str,
+                stop: threading.Event) -> None:
     deadline = time.monotonic() + timeout_s
-    while not future.done():
+    while not condition():
         if stop.is_set():
             raise ExperimentError(f'stopped while {what}')
         if time.monotonic() > deadline:
             raise ExperimentError(f'{what}: nothing within {timeout_s:g} s')
         executor.spin_once(timeout_sec=0.1)
+
+
+def _wait(executor: Any, future: Any, timeout_s: float, what: str,
+          stop: threading.Event) -> Any:
+    _spin_until(executor, future.done, timeout_s, what, stop)
     return future.result()
+
+
+GOAL_ATTEMPTS = 3
+GOAL_RESPONSE_S = 10.0
+
+
+def _send_goal(executor: Any, action: Any, goal: Any, on_feedback: Any,
+               stop: threading.Event) -> Any:
+    """Send the program goal; send it again if its response does not come.
+
+    Right after a client appears, the server's response can be lost while
+    Fast DDS still matches the client's reader ("failed to send response
+    (timeout)"): the goal runs but its client never hears of it. The next
+    goal preempts that one, so resending is safe.
+    """
+    for attempt in range(1, GOAL_ATTEMPTS + 1):
+        future = action.send_goal_async(goal, feedback_callback=on_feedback)
+        try:
+            return _wait(executor, future, GOAL_RESPONSE_S, 'sending the goal', stop)
+        except ExperimentError:
+            if stop.is_set() or attempt == GOAL_ATTEMPTS:
+                raise
+            print(f'photonic mvm: no answer to the goal within {GOAL_RESPONSE_S:g} s; '
+                  'sending it again', file=sys.stderr, flush=True)
 
 
 def summary(products: list[dict[str, Any]]) -> dict[str, float]:
@@ -172,12 +202,8 @@ class Experiment:
         truth.listen(node, self.config.structure)
         try:
             action = ActionClient(node, ProgramMesh, '/orchestrator/program')
-            deadline = time.monotonic() + 30.0
-            while not action.server_is_ready():
-                if time.monotonic() > deadline or self.stop.is_set():
-                    raise ExperimentError("the orchestrator's program action did not appear "
-                                          'within 30 s')
-                executor.spin_once(timeout_sec=0.1)
+            _spin_until(executor, action.server_is_ready, 30.0,
+                        "waiting for the orchestrator's program action", self.stop)
             goal = ProgramMesh.Goal(n_modes=n, unitary_real=target.real.ravel().tolist(),
                                     unitary_imag=target.imag.ravel().tolist())
             last = [0.0]
@@ -189,8 +215,9 @@ class Experiment:
                     console.print(f'  programming: {fb.sections_locked}/{fb.sections_total} '
                                   f'sections locked, worst PR error {fb.worst_pr_error:.2e}, '
                                   f'sample {fb.sample}')
-            handle = _wait(executor, action.send_goal_async(goal, feedback_callback=on_feedback),
-                           10.0, 'sending the goal', self.stop)
+            # Created now, so it is matched both ways long before the first product.
+            client = node.create_client(MatrixVectorProduct, '/orchestrator/multiply')
+            handle = _send_goal(executor, action, goal, on_feedback, self.stop)
             outcome = _wait(executor, handle.get_result_async(), self.timeout_s, 'programming',
                             self.stop)
             program = outcome.result
@@ -204,7 +231,8 @@ class Experiment:
                 f'{true_figures["fidelity_free_output_phases"]:.6f} with output phases free'
                 + (' (output phases against the screen-off reference of the calibration)'
                    if 'reference_sample' in true_figures else ''))
-            client = node.create_client(MatrixVectorProduct, '/orchestrator/multiply')
+            _spin_until(executor, client.service_is_ready, 30.0,
+                        "waiting for the orchestrator's multiply service", self.stop)
             products = []
             for x in inputs:
                 request = MatrixVectorProduct.Request(input_real=x.real.tolist(),

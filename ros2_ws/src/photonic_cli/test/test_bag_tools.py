@@ -138,8 +138,6 @@ def end_child(process, signum, timeout_s=20.0):
 # --- info ------------------------------------------------------------------------------
 
 def test_the_tool_loads_rclpy_only_in_the_commands_that_need_it(tmp_path):
-    from photonic_ros import bag
-    assert (bag_tools.MCAP_MAGIC, bag_tools.METADATA_FILE) == (bag.MCAP_MAGIC, bag.METADATA_FILE)
     bag_dir = write_bag(tmp_path / 'b', {'/p': (PHOTOCURRENTS, qos.LOCKSTEP)},
                         [('/p', T0, photocurrents(0))])
     code = ('import sys\nfrom photonic_cli.bag_tools import main\n'

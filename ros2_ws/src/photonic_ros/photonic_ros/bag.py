@@ -1,13 +1,15 @@
-"""rosbag2 bags on the wheel route: a writer, a recording node and crash recovery.
+"""rosbag2 bags on the wheel route: a writer and crash recovery (the node is in recorder.py).
 
 A bag is a rosbag2 directory as ROS 2 Jazzy writes it (DESIGN.md): the data
 file ``<dirname>_0.mcap`` (profile ``ros2``, schemas ``ros2msg``, messages
 ``cdr``) and ``metadata.yaml`` (rosbag2 metadata version 9), so that
 ``ros2 bag``, Foxglove and the ``rosbags`` library open it as it is.
 
-* Messages are encoded from the rclpy objects with mcap-ros2-support's CDR
-  encoder, not with ``rclpy.serialization.serialize_message``: the wheels'
-  serializer leaves junk after empty trailing arrays, which rosbags rejects.
+* ``write`` encodes rclpy objects with mcap-ros2-support's CDR encoder, not
+  with ``rclpy.serialization.serialize_message``: the wheels' serializer
+  leaves junk after empty trailing arrays, which rosbags rejects. What a
+  subscription receives raw is clean (the publisher's own CDR), so the
+  recorder writes that as it is (``write_serialized``).
 * The per-topic ``offered_qos_profiles`` are rendered once (``qos_yaml``);
   the same text goes into the MCAP channel and, as a YAML list (version 9),
   into ``metadata.yaml``. rosbags silently reads no messages of a topic whose
@@ -41,9 +43,6 @@ from mcap.records import (Attachment, Channel, Chunk, DataEnd, Footer, Header, M
 from mcap.stream_reader import breakup_chunk, StreamReader
 from mcap.writer import CompressionType, LIBRARY_IDENTIFIER, Writer as McapWriter
 from mcap_ros2._dynamic import _for_each_msgdef, serialize_dynamic
-from rclpy.event_handler import SubscriptionEventCallbacks
-from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 import yaml
 
 METADATA_FILE = 'metadata.yaml'
@@ -66,7 +65,8 @@ _PLAIN_SCALAR = re.compile(r'^[A-Za-z_/][A-Za-z0-9_/.\-]*$')
 _YAML_WORDS = frozenset(('y', 'n', 'yes', 'no', 'on', 'off', 'true', 'false', 'null'))
 # A message record is 31 bytes plus its payload; this sizes chunks.
 _MESSAGE_RECORD_OVERHEAD = 31
-_QosInput = Union[QoSProfile, Sequence[QoSProfile], str, None]
+# rclpy QoSProfile(s) or rosbag2's YAML; rclpy is imported only for profiles.
+_QosInput = Union[Any, Sequence[Any], str, None]
 
 
 class BagError(ValueError):
@@ -248,7 +248,7 @@ def _rclpy_type_name(cls: type) -> Optional[str]:
     return f'{parts[0]}/msg/{cls.__name__}'
 
 
-def _message_class(type_name: str) -> type:
+def message_class(type_name: str) -> type:
     package, name = _split_type(type_name)
     try:
         return getattr(importlib.import_module(f'{package}.msg'), name)
@@ -302,8 +302,9 @@ def _duration(nanoseconds: int) -> dict[str, int]:
     return {'sec': nanoseconds // 1_000_000_000, 'nsec': nanoseconds % 1_000_000_000}
 
 
-def _qos_entry(profile: QoSProfile) -> dict[str, Any]:
-    """Render one profile as rosbag2 version 9 does (rosbag2_storage ``qos.cpp``)."""
+def _qos_entry(profile: Any) -> dict[str, Any]:
+    """Render one rclpy QoSProfile as rosbag2 version 9 does (rosbag2_storage ``qos.cpp``)."""
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, ReliabilityPolicy
     return {
         'history': HistoryPolicy(profile.history).name.lower(),
         'depth': int(profile.depth),
@@ -317,13 +318,14 @@ def _qos_entry(profile: QoSProfile) -> dict[str, Any]:
     }
 
 
-_QOS_KEYS = tuple(_qos_entry(QoSProfile(depth=1)))
+_QOS_KEYS = ('history', 'depth', 'reliability', 'durability', 'deadline', 'lifespan',
+             'liveliness', 'liveliness_lease_duration', 'avoid_ros_namespace_conventions')
 
 
 def _qos_entries(qos: _QosInput) -> list[dict[str, Any]]:
     if qos is None:
         return []
-    if isinstance(qos, QoSProfile):
+    if hasattr(qos, 'reliability'):  # one profile
         return [_qos_entry(qos)]
     if isinstance(qos, str):
         try:
@@ -541,6 +543,15 @@ class BagWriter:
         except (AttributeError, TypeError, ValueError, struct.error) as error:
             raise BagError(f'cannot encode a message on {topic} as {record.type_name}: '
                            f'{error}') from None
+        self.write_serialized(topic, data, log_time_ns, publish_time_ns)
+
+    def write_serialized(self, topic: str, data: bytes, log_time_ns: int,
+                         publish_time_ns: Optional[int] = None) -> None:
+        """Write a message already in CDR (as a raw subscription receives it) on ``topic``."""
+        self._check_open()
+        record = self._topics.get(topic)
+        if record is None:
+            raise BagError(f'{topic} is not a topic of {self.directory}: add_topic it first')
         self._writer.add_message(
             channel_id=self._channels[topic], log_time=log_time_ns, data=data,
             publish_time=log_time_ns if publish_time_ns is None else publish_time_ns)
@@ -875,189 +886,3 @@ def read_counts(directory: Union[str, Path]) -> dict[str, int]:
             elif isinstance(record, Message) and record.channel_id in topics:
                 counts[topics[record.channel_id]] += 1
     return counts
-
-
-# --- recorder node -------------------------------------------------------------------
-
-def _header_stamp(message: Any) -> int:
-    stamp = message.header.stamp
-    return stamp.sec * 1_000_000_000 + stamp.nanosec
-
-
-def _is_hidden(topic: str) -> bool:
-    return any(part.startswith('_') for part in topic.split('/'))
-
-
-class Recorder(Node):
-    """
-    Record topics to a new bag, like ``ros2 bag record`` (rosbag2's QoS rules).
-
-    Topics are discovered every ``discovery_period_s`` with
-    ``get_topic_names_and_types``: ``topics`` (absolute names; None means
-    every topic), minus those matching the ``exclude`` regex (``re.search``)
-    and hidden ones (a name part starting with ``_``) unless
-    ``include_hidden``. A topic is subscribed once it has publishers, with the
-    QoS they offer: reliable when all of them are (else best effort),
-    transient local when all of them are (else volatile), and a deep history
-    (``depth``) so DDS buffers while Python is busy. Each message is written
-    with log time = receive time (``time.time_ns()``) and publish time = its
-    ``header.stamp`` if it has a ``std_msgs/Header``, else the receive time.
-    Topics whose type cannot be found are skipped with one warning. Topics in
-    ``last`` are subscribed one discovery period after every topic in
-    ``first`` is subscribed and matched to a publisher: a publisher
-    that waits for a subscriber on a ``last`` topic (the chip's
-    ``wait_for_observers``) then starts after the recorder hears the others.
-    """
-
-    def __init__(self, directory: Union[str, Path], *, node_name: str = 'bag_recorder',
-                 topics: Optional[Sequence[str]] = None, exclude: Optional[str] = None,
-                 first: Sequence[str] = (), last: Sequence[str] = (),
-                 discovery_period_s: float = 0.5, depth: int = 1000,
-                 include_hidden: bool = False, chunk_size: int = DEFAULT_CHUNK_SIZE,
-                 flush_period_s: float = DEFAULT_FLUSH_PERIOD_S, **node_kwargs: Any) -> None:
-        super().__init__(node_name, **node_kwargs)
-        if depth < 0:
-            raise BagError(f'depth must be 0 (keep all) or positive, got {depth}')
-        self._wanted = None if topics is None else {
-            name if name.startswith('/') else f'/{name}' for name in topics}
-        self._exclude = re.compile(exclude) if exclude else None
-        self._include_hidden = include_hidden
-        self._first = set(first)
-        self._last = set(last)
-        self._first_done = False
-        self._depth = depth
-        self._writer = BagWriter(directory, chunk_size=chunk_size,
-                                 flush_period_s=flush_period_s)
-        self._recording: dict[str, Any] = {}
-        self._skipped: set[str] = set()
-        self._failed: set[str] = set()
-        self.lost: dict[str, int] = {}  # topic -> messages the middleware reports lost
-        self.get_logger().info(f'recording to {self._writer.directory}')
-        self._timer = self.create_timer(discovery_period_s, self._on_timer)
-        self._discover()
-
-    @property
-    def directory(self) -> Path:
-        """Return the bag directory."""
-        return self._writer.directory
-
-    @property
-    def counts(self) -> dict[str, int]:
-        """Return the messages recorded so far per topic."""
-        return self._writer.counts
-
-    @property
-    def recorded_topics(self) -> list[str]:
-        """Return the topics subscribed so far."""
-        return sorted(self._recording)
-
-    def close(self) -> None:
-        """Stop recording and close the bag (summary and final metadata.yaml)."""
-        if self._writer.closed:
-            return
-        for subscription in self._recording.values():
-            self.destroy_subscription(subscription)
-        self.destroy_timer(self._timer)
-        self._writer.close()
-        counts = self._writer.counts
-        self.get_logger().info(f'closed {self._writer.directory}: {sum(counts.values())} '
-                               f'messages on {len(counts)} topics')
-
-    def destroy_node(self) -> None:
-        """Close the bag, then destroy the node."""
-        self.close()
-        super().destroy_node()
-
-    def _on_timer(self) -> None:
-        self._discover()
-        self._writer.flush_if_due()
-
-    def _wants(self, topic: str) -> bool:
-        if topic in self._recording or topic in self._skipped:
-            return False
-        if self._wanted is not None:
-            return topic in self._wanted
-        if self._exclude is not None and self._exclude.search(topic):
-            return False
-        return self._include_hidden or not _is_hidden(topic)
-
-    def _discover(self) -> None:
-        if self._writer.closed:
-            return
-        deferred = []
-        for topic, types in self.get_topic_names_and_types():
-            if not self._wants(topic):
-                continue
-            if topic in self._last:
-                deferred.append((topic, types))
-            else:
-                self._subscribe(topic, types)
-        if self._first_done:
-            for topic, types in deferred:
-                self._subscribe(topic, types)
-        # Once every first topic's subscription has matched a publisher, and one
-        # discovery period later, so the publishers' side has matched it too.
-        self._first_done = all(topic in self._recording
-                               and self._recording[topic].get_publisher_count() > 0
-                               for topic in self._first)
-
-    def _skip(self, topic: str, reason: str) -> None:
-        self._skipped.add(topic)
-        self.get_logger().warning(f'not recording {topic}: {reason}')
-
-    def _subscribe(self, topic: str, types: list[str]) -> None:
-        publishers = self.get_publishers_info_by_topic(topic)
-        if not publishers:
-            return  # only subscribers so far: wait for a publisher's offer
-        if len(types) > 1:
-            self.get_logger().warning(f'{topic} has several types {types}; recording '
-                                      f'{types[0]}')
-        type_name = types[0]
-        try:
-            message_class = _message_class(type_name)
-            offered = [info.qos_profile for info in publishers]
-            self._writer.add_topic(topic, type_name, offered,
-                                   type_hash=str(publishers[0].topic_type_hash))
-        except BagError as error:
-            self._skip(topic, str(error))
-            return
-        reliable = [p.reliability == ReliabilityPolicy.RELIABLE for p in offered]
-        latched = [p.durability == DurabilityPolicy.TRANSIENT_LOCAL for p in offered]
-        if any(reliable) and not all(reliable):
-            self.get_logger().warning(f'{topic}: some publishers are best effort, so it is '
-                                      'recorded best effort (reliable ones may lose messages)')
-        if any(latched) and not all(latched):
-            self.get_logger().warning(f'{topic}: not every publisher is transient local, so '
-                                      'their earlier latched messages are not recorded')
-        qos = QoSProfile(
-            history=HistoryPolicy.KEEP_ALL if self._depth == 0 else HistoryPolicy.KEEP_LAST,
-            depth=max(1, self._depth),
-            reliability=ReliabilityPolicy.RELIABLE if all(reliable)
-            else ReliabilityPolicy.BEST_EFFORT,
-            durability=DurabilityPolicy.TRANSIENT_LOCAL if all(latched)
-            else DurabilityPolicy.VOLATILE)
-        stamped = message_class.get_fields_and_field_types().get('header') == 'std_msgs/Header'
-        self._recording[topic] = self.create_subscription(
-            message_class, topic,
-            lambda message, topic=topic, stamped=stamped: self._on_message(
-                topic, message, stamped),
-            qos, event_callbacks=SubscriptionEventCallbacks(
-                message_lost=lambda status, topic=topic: self._on_lost(topic, status)))
-        self.get_logger().info(f'recording {topic} ({type_name})')
-
-    def _on_lost(self, topic: str, status: Any) -> None:
-        self.lost[topic] = int(status.total_count)
-        self.get_logger().warning(f'{topic}: the middleware reports {status.total_count} '
-                                  'messages lost before they reached the recorder')
-
-    def _on_message(self, topic: str, message: Any, stamped: bool) -> None:
-        received = time.time_ns()
-        if self._writer.closed:
-            return
-        try:
-            self._writer.write(topic, message, received,
-                               _header_stamp(message) if stamped else received)
-        except BagError as error:
-            if topic not in self._failed:
-                self._failed.add(topic)
-                self.get_logger().error(f'dropping messages on {topic}: {error}')

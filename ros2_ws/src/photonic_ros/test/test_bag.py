@@ -34,8 +34,9 @@ import yaml
 
 from photonic_interfaces.msg import HeaterCommand, Photocurrents
 from photonic_ros import qos
-from photonic_ros.bag import (BagError, BagWriter, qos_yaml, read_counts, recover, Recorder,
+from photonic_ros.bag import (BagError, BagWriter, qos_yaml, read_counts, recover,
                               schema_text, SCHEMA_SEPARATOR)
+from photonic_ros.recorder import header_stamp_ns, Recorder
 from photonic_ros.runner import make_executor
 
 with warnings.catch_warnings():
@@ -328,6 +329,58 @@ def test_recorder_records_every_message_of_live_and_latched_topics(ros_context, 
             assert publish_ns == stamp.sec * 10 ** 9 + stamp.nanosec
         elif topic == '/bag_test/config':
             assert publish_ns == log_ns  # no header: the receive time
+
+
+def test_header_stamp_is_read_from_the_cdr_bytes_in_either_byte_order():
+    import struct
+    little = b'\x00\x01\x00\x00' + struct.pack('<iI', 12, 345) + b'\x00' * 8
+    big = b'\x00\x00\x00\x00' + struct.pack('>iI', -3, 7)
+    assert header_stamp_ns(little) == 12 * 10 ** 9 + 345
+    assert header_stamp_ns(big) == -3 * 10 ** 9 + 7
+    assert header_stamp_ns(b'\x00\x01\x00\x00\x01') is None  # too short
+    assert header_stamp_ns(b'\x00\x0a' + little[2:]) is None  # XCDR2: not plain CDR
+
+
+def test_recorder_process_writes_everything_published_before_its_sigint(ros_context,
+                                                                        spin_until, tmp_path):
+    """``python -m photonic_ros.recorder``: SIGINT drains the readers, then closes the bag."""
+    count = 2000
+    source = Node('bag_process_source', context=ros_context)
+    publisher = source.create_publisher(Photocurrents, '/bag_process/p', qos.LOCKSTEP)
+    executor = make_executor('events', ros_context)
+    executor.add_node(source)
+    directory = tmp_path / 'process'
+    process = subprocess.Popen(
+        [sys.executable, '-m', 'photonic_ros.recorder', str(directory), '--topics',
+         '/bag_process/p', '--node-name', 'bag_process_recorder'],
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        assert spin_until(executor, lambda: publisher.get_subscription_count() == 1, 30.0)
+        for sample in range(count):  # as fast as Python publishes: the recorder lags
+            publisher.publish(photocurrents(sample))
+        process.send_signal(signal.SIGINT)
+        output, _ = process.communicate(timeout=60.0)
+    finally:
+        if process.poll() is None:
+            process.kill()
+            process.communicate(timeout=10.0)
+        executor.shutdown()
+        source.destroy_node()
+    assert process.returncode == 0, output
+    assert f'closed {directory}: {count} messages on 1 topics' in output
+    messages, counts = rosbags_messages(directory)
+    assert counts == {'/bag_process/p': count}
+    assert [m.sample for _, _, m in messages] == list(range(count))
+
+
+def test_recorder_process_refuses_an_existing_directory(tmp_path):
+    existing = tmp_path / 'existing'
+    existing.mkdir()
+    done = subprocess.run([sys.executable, '-m', 'photonic_ros.recorder', str(existing)],
+                          capture_output=True, text=True, timeout=60)
+    assert done.returncode == 2
+    assert f'recorder: error: {existing} already exists' in done.stderr
+    assert list(existing.iterdir()) == []
 
 
 # --- (c) a SIGKILLed writer, recovered ---------------------------------------------------

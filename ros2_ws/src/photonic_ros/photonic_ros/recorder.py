@@ -1,0 +1,299 @@
+"""The recording node, like ``ros2 bag record``, and its process (``recorder``).
+
+Subscriptions are raw: each message is written in the CDR its publisher
+sent, never turned into a Python object and encoded again, which makes a
+recorded message cost a few microseconds of Python instead of ~50 (a 16x16
+mesh publishes ~500 messages per chip sample). The orchestrator runs this in
+a process of its own, so recording never takes the orchestrator's GIL.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+from pathlib import Path
+import re
+import struct
+import sys
+import time
+from typing import Any, Optional, Sequence, Union
+
+import rclpy
+from rclpy.event_handler import SubscriptionEventCallbacks
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
+from rclpy.utilities import remove_ros_args
+
+from .bag import BagError, BagWriter, DEFAULT_CHUNK_SIZE, DEFAULT_FLUSH_PERIOD_S, message_class
+from .runner import make_executor, StopFlag
+
+_SPIN_SLICE_S = 0.1
+_STAMP = {b'\x00\x00': struct.Struct('>iI'), b'\x00\x01': struct.Struct('<iI')}  # CDR BE/LE
+
+
+def header_stamp_ns(data: bytes) -> Optional[int]:
+    """Return the ``header.stamp`` (ns) of a CDR message whose first field is a Header.
+
+    The stamp's sec (int32) and nanosec (uint32) follow the 4-byte
+    encapsulation header; None if the encapsulation is not plain CDR.
+    """
+    layout = _STAMP.get(bytes(data[:2]))
+    if layout is None or len(data) < 12:
+        return None
+    sec, nanosec = layout.unpack_from(data, 4)
+    return sec * 1_000_000_000 + nanosec
+
+
+def _is_hidden(topic: str) -> bool:
+    return any(part.startswith('_') for part in topic.split('/'))
+
+
+class Recorder(Node):
+    """
+    Record topics to a new bag, like ``ros2 bag record`` (rosbag2's QoS rules).
+
+    Topics are discovered every ``discovery_period_s`` with
+    ``get_topic_names_and_types``: ``topics`` (absolute names; None means
+    every topic), minus those matching the ``exclude`` regex (``re.search``)
+    and hidden ones (a name part starting with ``_``) unless
+    ``include_hidden``. A topic is subscribed once it has publishers, with the
+    QoS they offer: reliable when all of them are (else best effort),
+    transient local when all of them are (else volatile), and a deep history
+    (``depth``; 0 keeps all) so DDS buffers while Python is busy. Each message
+    is written with log time = receive time (``time.time_ns()``) and publish
+    time = its ``header.stamp`` if its first field is a ``std_msgs/Header``,
+    else the receive time. Topics whose type cannot be found are skipped with
+    one warning. Topics in ``last`` are subscribed one discovery period after
+    every topic in ``first`` is subscribed and matched to a publisher: a
+    publisher that waits for a subscriber on a ``last`` topic (the chip's
+    ``wait_for_observers``) then starts after the recorder hears the others.
+    """
+
+    def __init__(self, directory: Union[str, Path], *, node_name: str = 'bag_recorder',
+                 topics: Optional[Sequence[str]] = None, exclude: Optional[str] = None,
+                 first: Sequence[str] = (), last: Sequence[str] = (),
+                 discovery_period_s: float = 0.5, depth: int = 1000,
+                 include_hidden: bool = False, chunk_size: int = DEFAULT_CHUNK_SIZE,
+                 flush_period_s: float = DEFAULT_FLUSH_PERIOD_S, **node_kwargs: Any) -> None:
+        super().__init__(node_name, **node_kwargs)
+        if depth < 0:
+            raise BagError(f'depth must be 0 (keep all) or positive, got {depth}')
+        self._wanted = None if topics is None else {
+            name if name.startswith('/') else f'/{name}' for name in topics}
+        self._exclude = re.compile(exclude) if exclude else None
+        self._include_hidden = include_hidden
+        self._first = set(first)
+        self._last = set(last)
+        self._first_done = False
+        self._depth = depth
+        self._writer = BagWriter(directory, chunk_size=chunk_size,
+                                 flush_period_s=flush_period_s)
+        self._recording: dict[str, Any] = {}
+        self._skipped: set[str] = set()
+        self.lost: dict[str, int] = {}  # topic -> messages the middleware reports lost
+        self.get_logger().info(f'recording to {self._writer.directory}')
+        self._timer = self.create_timer(discovery_period_s, self._on_timer)
+        self._discover()
+
+    @property
+    def directory(self) -> Path:
+        """Return the bag directory."""
+        return self._writer.directory
+
+    @property
+    def counts(self) -> dict[str, int]:
+        """Return the messages recorded so far per topic."""
+        return self._writer.counts
+
+    @property
+    def recorded_topics(self) -> list[str]:
+        """Return the topics subscribed so far."""
+        return sorted(self._recording)
+
+    def close(self) -> None:
+        """Stop recording and close the bag (summary and final metadata.yaml)."""
+        if self._writer.closed:
+            return
+        for subscription in self._recording.values():
+            self.destroy_subscription(subscription)
+        self.destroy_timer(self._timer)
+        self._writer.close()
+        counts = self._writer.counts
+        self.get_logger().info(f'closed {self._writer.directory}: {sum(counts.values())} '
+                               f'messages on {len(counts)} topics')
+
+    def destroy_node(self) -> None:
+        """Close the bag, then destroy the node."""
+        self.close()
+        super().destroy_node()
+
+    def _on_timer(self) -> None:
+        self._discover()
+        self._writer.flush_if_due()
+
+    def _wants(self, topic: str) -> bool:
+        if topic in self._recording or topic in self._skipped:
+            return False
+        if self._wanted is not None:
+            return topic in self._wanted
+        if self._exclude is not None and self._exclude.search(topic):
+            return False
+        return self._include_hidden or not _is_hidden(topic)
+
+    def _discover(self) -> None:
+        if self._writer.closed:
+            return
+        deferred = []
+        for topic, types in self.get_topic_names_and_types():
+            if not self._wants(topic):
+                continue
+            if topic in self._last:
+                deferred.append((topic, types))
+            else:
+                self._subscribe(topic, types)
+        if self._first_done:
+            for topic, types in deferred:
+                self._subscribe(topic, types)
+        # Once every first topic's subscription has matched a publisher, and one
+        # discovery period later, so the publishers' side has matched it too.
+        self._first_done = all(topic in self._recording
+                               and self._recording[topic].get_publisher_count() > 0
+                               for topic in self._first)
+
+    def _skip(self, topic: str, reason: str) -> None:
+        self._skipped.add(topic)
+        self.get_logger().warning(f'not recording {topic}: {reason}')
+
+    def _subscribe(self, topic: str, types: list[str]) -> None:
+        publishers = self.get_publishers_info_by_topic(topic)
+        if not publishers:
+            return  # only subscribers so far: wait for a publisher's offer
+        if len(types) > 1:
+            self.get_logger().warning(f'{topic} has several types {types}; recording '
+                                      f'{types[0]}')
+        type_name = types[0]
+        try:
+            cls = message_class(type_name)
+            offered = [info.qos_profile for info in publishers]
+            self._writer.add_topic(topic, type_name, offered,
+                                   type_hash=str(publishers[0].topic_type_hash))
+        except BagError as error:
+            self._skip(topic, str(error))
+            return
+        reliable = [p.reliability == ReliabilityPolicy.RELIABLE for p in offered]
+        latched = [p.durability == DurabilityPolicy.TRANSIENT_LOCAL for p in offered]
+        if any(reliable) and not all(reliable):
+            self.get_logger().warning(f'{topic}: some publishers are best effort, so it is '
+                                      'recorded best effort (reliable ones may lose messages)')
+        if any(latched) and not all(latched):
+            self.get_logger().warning(f'{topic}: not every publisher is transient local, so '
+                                      'their earlier latched messages are not recorded')
+        qos = QoSProfile(
+            history=HistoryPolicy.KEEP_ALL if self._depth == 0 else HistoryPolicy.KEEP_LAST,
+            depth=max(1, self._depth),
+            reliability=ReliabilityPolicy.RELIABLE if all(reliable)
+            else ReliabilityPolicy.BEST_EFFORT,
+            durability=DurabilityPolicy.TRANSIENT_LOCAL if all(latched)
+            else DurabilityPolicy.VOLATILE)
+        fields = cls.get_fields_and_field_types()
+        stamped = next(iter(fields.items()), None) == ('header', 'std_msgs/Header')
+        self._recording[topic] = self.create_subscription(
+            cls, topic,
+            lambda data, topic=topic, stamped=stamped: self._on_message(topic, data, stamped),
+            qos, raw=True, event_callbacks=SubscriptionEventCallbacks(
+                message_lost=lambda status, topic=topic: self._on_lost(topic, status)))
+        self.get_logger().info(f'recording {topic} ({type_name})')
+
+    def _on_lost(self, topic: str, status: Any) -> None:
+        self.lost[topic] = int(status.total_count)
+        self.get_logger().warning(f'{topic}: the middleware reports {status.total_count} '
+                                  'messages lost before they reached the recorder')
+
+    def _on_message(self, topic: str, data: bytes, stamped: bool) -> None:
+        received = time.time_ns()
+        if self._writer.closed:
+            return
+        stamp = header_stamp_ns(data) if stamped else None
+        self._writer.write_serialized(topic, data, received,
+                                      received if stamp is None else stamp)
+
+
+def drain(executor: Any, recorders: Sequence[Recorder], quiet_s: float = 0.5,
+          limit_s: float = 30.0) -> None:
+    """Write what the recorders' readers still hold: a lagging recorder loses nothing at exit.
+
+    Stops once a spin of ``quiet_s`` brings no message, or after ``limit_s``.
+    """
+    if not recorders:
+        return
+
+    def recorded() -> int:
+        return sum(sum(r.counts.values()) for r in recorders)
+    deadline = time.monotonic() + limit_s
+    last = -1
+    while time.monotonic() < deadline:
+        count = recorded()
+        if count == last:
+            return
+        last = count
+        quiet = time.monotonic() + quiet_s
+        while time.monotonic() < quiet:
+            executor.spin_once(timeout_sec=0.05)
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog='recorder', description='Record topics to a new rosbag2 (MCAP) directory until '
+        'Ctrl-C or SIGTERM; what the readers still hold is written before the bag closes.')
+    parser.add_argument('output', help='bag directory to create (must not exist)')
+    parser.add_argument('--topics', nargs='+', help='topics to record (default: every topic)')
+    parser.add_argument('--exclude', help='regex of topics not to record')
+    parser.add_argument('--first', nargs='+', default=[],
+                        help='topics whose publishers must be matched before the --last ones '
+                        'are subscribed')
+    parser.add_argument('--last', nargs='+', default=[], help='topics subscribed last')
+    parser.add_argument('--node-name', default='bag_recorder', help='name of the node')
+    parser.add_argument('--exit-with-parent', action='store_true',
+                        help='stop (and close the bag) when the process that started this '
+                        'one exits')
+    return parser
+
+
+def main(args: Optional[list[str]] = None) -> None:
+    """Run one Recorder (keep-all history) until a signal; drain it, close the bag."""
+    argv = sys.argv if args is None else args
+    options = _parser().parse_args(remove_ros_args(argv)[1:])
+    parent = os.getppid()
+    stop = StopFlag()
+    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+    stop.install()
+    recorder = executor = None
+    try:
+        recorder = Recorder(options.output, node_name=options.node_name, topics=options.topics,
+                            exclude=options.exclude, first=options.first, last=options.last,
+                            depth=0)
+        executor = make_executor('events')
+        executor.add_node(recorder)
+        while rclpy.ok() and not stop.stop:
+            executor.spin_once(timeout_sec=_SPIN_SLICE_S)
+            if options.exit_with_parent and os.getppid() != parent:
+                recorder.get_logger().warning('the parent process is gone: closing the bag')
+                break
+        drain(executor, [recorder])
+    except BagError as error:
+        print(f'recorder: error: {error}', file=sys.stderr, flush=True)
+        sys.exit(2)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if executor is not None:
+            executor.shutdown()
+        if recorder is not None:
+            recorder.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == '__main__':
+    main()
