@@ -9,7 +9,8 @@ Pure Python (no rclpy), so it is tested on its own. A config looks like::
       noise_profile: paper
       clock_mode: lockstep     # lockstep | realtime
     controllers:
-      mode: hosted             # hosted: one process | processes: one per section
+      mode: hosted             # hosted: few processes | processes: one per section
+      per_process: 64          # hosted: at most this many sections per process
       parameters: {law: sine}  # SectionController parameters for every section
       sections:                # per-section parameters, by section id
         gen_r0_psi: {target_pr: 0.5, slope: 1}
@@ -43,6 +44,10 @@ from photonic_mesh.chip import ChipStructure, make_structure
 from photonic_mesh.closed_loop import plan_for_unitary
 
 CONTROLLER_MODES = ('hosted', 'processes')
+# Creating or destroying a node costs time in proportion to the entities its
+# process already has (each change republishes the process's whole graph
+# entry), so one process per 64 sections: 255 sections in one took 34 s to exit.
+DEFAULT_PER_PROCESS = 64
 DISCOVERY_MODES = ('auto', 'localhost', 'server')
 # DESIGN.md: localhost discovery saw at most 32 processes per domain.
 LOCALHOST_PROCESS_LIMIT = 30
@@ -119,6 +124,7 @@ class GraphConfig:
     input_vector: tuple[complex, ...] | None = None
     orchestrator: OrchestratorConfig | None = None
     source: str = '<dict>'
+    per_process: int = DEFAULT_PER_PROCESS
 
     @property
     def lockstep(self) -> bool:
@@ -128,8 +134,14 @@ class GraphConfig:
     @property
     def n_processes(self) -> int:
         """Processes ``up`` starts: the chip, the controllers, the orchestrator."""
-        return (1 + (1 if self.controller_mode == 'hosted' else len(self.sections))
-                + (self.orchestrator is not None))
+        controllers = len(self.hosted_groups()) if self.controller_mode == 'hosted' \
+            else len(self.sections)
+        return 1 + controllers + (self.orchestrator is not None)
+
+    def hosted_groups(self) -> list[list[str]]:
+        """Return the sections of each hosted process, ``per_process`` at most, in chip order."""
+        ids = list(self.sections)
+        return [ids[i:i + self.per_process] for i in range(0, len(ids), self.per_process)]
 
     def use_discovery_server(self) -> bool:
         """Whether the graph needs the Fast DDS discovery server (past 30 processes)."""
@@ -163,9 +175,16 @@ class GraphConfig:
         found = [GraphProcess('chip', 'photonic_chip_node', 'chip_node', node_name='chip')]
         layout = self.structure.layout
         if self.controller_mode == 'hosted':
-            found.append(GraphProcess('controllers', 'section_controller_node', 'hosted', (
-                '--chip', self.chip.get('chip', 'paper'), '--n-modes', str(layout.n_modes),
-                '--topology', layout.topology, '--autostart')))
+            arguments = ('--chip', self.chip.get('chip', 'paper'), '--n-modes',
+                         str(layout.n_modes), '--topology', layout.topology, '--autostart')
+            groups = self.hosted_groups()
+            if len(groups) == 1:
+                found.append(GraphProcess('controllers', 'section_controller_node', 'hosted',
+                                          arguments))
+            else:
+                found += [GraphProcess(f'controllers_{k}', 'section_controller_node', 'hosted',
+                                       arguments + ('--sections', ','.join(group)))
+                          for k, group in enumerate(groups)]
         else:
             found += [GraphProcess(s, 'section_controller_node', 'section_controller',
                                    node_name=s, namespace='/mesh') for s in self.sections]
@@ -231,6 +250,14 @@ def parse_config(document: Any, source: str = '<dict>') -> GraphConfig:
     if mode not in CONTROLLER_MODES:
         raise ConfigError(f'{source}: controllers.mode {mode!r}: allowed are '
                           f'{", ".join(CONTROLLER_MODES)}')
+    unknown = sorted(set(controllers) - {'mode', 'per_process', 'parameters', 'sections'})
+    if unknown:
+        raise ConfigError(f'{source}: unknown controllers keys {unknown}; allowed: mode, '
+                          'per_process, parameters, sections')
+    per_process = controllers.get('per_process', DEFAULT_PER_PROCESS)
+    if isinstance(per_process, bool) or not isinstance(per_process, int) or per_process < 1:
+        raise ConfigError(f'{source}: controllers.per_process {per_process!r}: give a whole '
+                          'number of sections >= 1')
     common = _mapping(controllers.get('parameters'), 'controllers.parameters')
     given = _mapping(controllers.get('sections'), 'controllers.sections')
     valid = set(structure.all_section_ids)
@@ -256,7 +283,8 @@ def parse_config(document: Any, source: str = '<dict>') -> GraphConfig:
                                      source)
     return GraphConfig(chip=chip, controller_mode=mode, common=common, sections=sections,
                        structure=structure, discovery=discovery, discovery_port=port,
-                       input_vector=input_vector, orchestrator=orchestrator, source=source)
+                       input_vector=input_vector, orchestrator=orchestrator, source=source,
+                       per_process=per_process)
 
 
 def _orchestrator(spec: dict[str, Any], structure: ChipStructure, source: str

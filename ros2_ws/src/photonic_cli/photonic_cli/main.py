@@ -133,6 +133,9 @@ def up(args: argparse.Namespace) -> int:
                     break
             else:
                 time.sleep(0.1)
+        if flag['stop'] and experiment is not None and experiment.code is None:
+            print('photonic mvm: interrupted before the experiment finished', file=sys.stderr)
+            code = 130
     finally:
         if experiment is not None:
             experiment.stop.set()

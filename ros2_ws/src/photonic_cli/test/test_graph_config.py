@@ -59,7 +59,27 @@ def test_processes_mode_past_thirty_processes_uses_the_discovery_server():
     assert forced.use_discovery_server()
 
 
+def test_hosted_controllers_are_split_into_processes_of_per_process_sections():
+    config = parse_config({'chip': {'chip': 'mesh', 'n_modes': 16}})
+    processes = config.processes()
+    hosted = [p for p in processes if p.executable == 'hosted']
+    assert [p.name for p in hosted] == [f'controllers_{k}' for k in range(4)]
+    groups = [p.arguments[p.arguments.index('--sections') + 1].split(',') for p in hosted]
+    assert [len(g) for g in groups] == [64, 64, 64, 63]
+    assert sum(groups, []) == list(config.structure.all_section_ids)
+    assert config.n_processes == 5
+    small = parse_config({'chip': {'chip': 'mesh', 'n_modes': 8}})  # 56 + 7 sections
+    assert [p.name for p in small.processes()] == ['chip', 'controllers']
+    assert '--sections' not in small.processes()[1].arguments
+    three = parse_config({'chip': {'chip': 'paper'}, 'controllers': {'per_process': 1}})
+    assert [p.name for p in three.processes()] == ['chip', 'controllers_0', 'controllers_1',
+                                                   'controllers_2']
+
+
 @pytest.mark.parametrize('document, message', [
+    ({'controllers': {'per_process': 0}}, 'per_process 0: give a whole number'),
+    ({'controllers': {'per_process': 2.5}}, 'per_process 2.5'),
+    ({'controllers': {'per_proces': 8}}, "unknown controllers keys \\['per_proces'\\]"),
     ({'chips': {}}, 'unknown top-level keys'),
     ({'chip': {'chip': 'crystal'}}, 'allowed are paper, mesh'),
     ({'chip': {'chip': 'mesh', 'n_modes': 1}}, 'modes >= 2'),

@@ -16,10 +16,11 @@ file ``<dirname>_0.mcap`` (profile ``ros2``, schemas ``ros2msg``, messages
   two copies differ.
 * Crash safety: chunks are closed after ``chunk_size`` bytes or
   ``flush_period_s`` seconds and written straight through to the file, and
-  ``metadata.yaml`` is replaced atomically after each one with the counts of
-  what is on disk. A recorder killed mid-run leaves complete chunks plus at
-  most one torn record; ``recover`` rebuilds a finished MCAP (summary and
-  indexes) and ``metadata.yaml`` from that, like ``ros2 bag reindex``.
+  ``metadata.yaml`` is replaced atomically every ``flush_period_s`` (and on
+  ``flush``) with the counts of what is on disk. A recorder killed mid-run
+  leaves complete chunks plus at most one torn record; ``recover`` rebuilds
+  a finished MCAP (summary and indexes) and ``metadata.yaml`` from that,
+  like ``ros2 bag reindex``.
 """
 
 from __future__ import annotations
@@ -340,6 +341,13 @@ def _qos_entries(qos: _QosInput) -> list[dict[str, Any]]:
     return [_qos_entry(profile) for profile in qos]
 
 
+@lru_cache(maxsize=256)
+def _parsed_qos(text: str) -> list[dict[str, Any]]:
+    # metadata.yaml is rewritten as a run goes; most topics share a few QoS texts,
+    # and parsing YAML for each of ~1000 topics took most of a 16x16 recorder's time.
+    return _qos_entries(text)
+
+
 def qos_yaml(qos: _QosInput) -> str:
     r"""
     Render QoS profiles as rosbag2's ``offered_qos_profiles`` YAML (Jazzy).
@@ -397,7 +405,7 @@ def _bag_metadata(topics: Sequence[_TopicRecord], files: Sequence[tuple[str, int
                 'name': topic.name,
                 'type': topic.type_name,
                 'serialization_format': 'cdr',
-                'offered_qos_profiles': _qos_entries(topic.qos_text),
+                'offered_qos_profiles': _parsed_qos(topic.qos_text),
                 'type_description_hash': topic.type_hash},
              'message_count': topic.count}
             for topic in topics],
@@ -431,8 +439,9 @@ class BagWriter:
     ``directory`` must not exist yet (``BagError`` otherwise); it gets
     ``<dirname>_0.mcap`` and ``metadata.yaml``. Chunks are closed after about
     ``chunk_size`` bytes of messages or ``flush_period_s`` seconds (checked on
-    each write and by ``flush_if_due``), written through to the file, and
-    ``metadata.yaml`` is then replaced with the counts of what is on disk.
+    each write and by ``flush_if_due``), written through to the file;
+    ``metadata.yaml`` is replaced with the counts of what is on disk every
+    ``flush_period_s`` and by ``flush`` (a 16x16 bag's metadata is ~1 MB).
     ``close`` (or leaving the ``with`` block) writes the summary and the final
     metadata.
     """
@@ -471,6 +480,7 @@ class BagWriter:
         self._on_disk_span = (self._opened_ns, self._opened_ns)
         self._pending_bytes = 0
         self._pending_messages = 0
+        self._metadata_stale = False
         self._last_flush = time.monotonic()
         self._closed = False
         self._write_metadata()
@@ -562,24 +572,30 @@ class BagWriter:
             self._last_ns = log_time_ns
         self._pending_messages += 1
         self._pending_bytes += len(data) + _MESSAGE_RECORD_OVERHEAD
-        if (self._pending_bytes >= self._chunk_size
-                or time.monotonic() - self._last_flush >= self._flush_period_s):
+        if time.monotonic() - self._last_flush >= self._flush_period_s:
             self.flush()
+        elif self._pending_bytes >= self._chunk_size:
+            self._close_chunk()
+
+    def _close_chunk(self) -> None:
+        self._writer.flush()
+        self._pending_messages = self._pending_bytes = 0
+        self._mark_on_disk()
+        self._metadata_stale = True
 
     def flush(self) -> None:
         """Close the chunk in progress, write it to the file, refresh ``metadata.yaml``."""
         self._check_open()
         self._last_flush = time.monotonic()
-        if not self._pending_messages:
-            return
-        self._writer.flush()
-        self._pending_messages = self._pending_bytes = 0
-        self._mark_on_disk()
-        self._write_metadata()
+        if self._pending_messages:
+            self._close_chunk()
+        if self._metadata_stale:
+            self._write_metadata()
+            self._metadata_stale = False
 
     def flush_if_due(self) -> None:
         """Flush when messages have waited ``flush_period_s`` (call it from a timer)."""
-        if (not self._closed and self._pending_messages
+        if (not self._closed and (self._pending_messages or self._metadata_stale)
                 and time.monotonic() - self._last_flush >= self._flush_period_s):
             self.flush()
 

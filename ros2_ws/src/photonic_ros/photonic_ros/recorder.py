@@ -19,7 +19,6 @@ import time
 from typing import Any, Optional, Sequence, Union
 
 import rclpy
-from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -61,7 +60,9 @@ class Recorder(Node):
     ``include_hidden``. A topic is subscribed once it has publishers, with the
     QoS they offer: reliable when all of them are (else best effort),
     transient local when all of them are (else volatile), and a deep history
-    (``depth``; 0 keeps all) so DDS buffers while Python is busy. Each message
+    (``depth``; 0 keeps all) so DDS buffers while Python is busy. (No
+    message-lost event handlers: at 16x16 taking their events, each behind
+    the reader's lock, took all of the recorder's time.) Each message
     is written with log time = receive time (``time.time_ns()``) and publish
     time = its ``header.stamp`` if its first field is a ``std_msgs/Header``,
     else the receive time. Topics whose type cannot be found are skipped with
@@ -92,7 +93,6 @@ class Recorder(Node):
                                  flush_period_s=flush_period_s)
         self._recording: dict[str, Any] = {}
         self._skipped: set[str] = set()
-        self.lost: dict[str, int] = {}  # topic -> messages the middleware reports lost
         self.get_logger().info(f'recording to {self._writer.directory}')
         self._timer = self.create_timer(discovery_period_s, self._on_timer)
         self._discover()
@@ -202,14 +202,8 @@ class Recorder(Node):
         self._recording[topic] = self.create_subscription(
             cls, topic,
             lambda data, topic=topic, stamped=stamped: self._on_message(topic, data, stamped),
-            qos, raw=True, event_callbacks=SubscriptionEventCallbacks(
-                message_lost=lambda status, topic=topic: self._on_lost(topic, status)))
+            qos, raw=True)
         self.get_logger().info(f'recording {topic} ({type_name})')
-
-    def _on_lost(self, topic: str, status: Any) -> None:
-        self.lost[topic] = int(status.total_count)
-        self.get_logger().warning(f'{topic}: the middleware reports {status.total_count} '
-                                  'messages lost before they reached the recorder')
 
     def _on_message(self, topic: str, data: bytes, stamped: bool) -> None:
         received = time.time_ns()
