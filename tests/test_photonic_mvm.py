@@ -132,3 +132,38 @@ def test_a_recorder_killed_mid_run_leaves_a_readable_bag(tmp_path, fastdds_shm_c
     assert sum(mcap_counts.values()) == report.message_count
     for topic, values in samples.items():
         assert values and sorted(values) == list(range(max(values) + 1)), topic
+
+
+def test_an_interrupted_photonic_mvm_exits_130_and_its_bag_is_closed(tmp_path):
+    """Ctrl-C during programming: exit 130, and the recorder still closes a whole bag."""
+    import signal
+    import time
+    from rosbags.highlevel import AnyReader
+    log = tmp_path / 'mvm.log'
+    with open(log, 'wb') as output:
+        process = subprocess.Popen([photonic(), 'mvm', str(mvm_config('paper_mvm', tmp_path))],
+                                   stdout=output, stderr=subprocess.STDOUT,
+                                   stdin=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 120
+        while 'programming:' not in log.read_text():
+            assert process.poll() is None, log.read_text()[-3000:]
+            assert time.monotonic() < deadline, 'no programming feedback within 120 s'
+            try:
+                process.wait(0.2)  # returns early only if photonic mvm ended: asserted above
+            except subprocess.TimeoutExpired:
+                pass
+        process.send_signal(signal.SIGINT)
+        process.wait(90)
+    finally:
+        stop(process)
+    text = log.read_text()
+    assert process.returncode == 130, text[-3000:]
+    assert 'photonic mvm: interrupted before the experiment finished' in text
+    assert 'not clean' not in text, text[-3000:]
+    (bag,) = list((tmp_path / 'bags').iterdir())
+    from photonic_cli.bag_tools import open_bag
+    open_bag(bag)  # BadBag if the MCAP ended without its footer (a recorder not closed)
+    with AnyReader([bag]) as reader:
+        counts = {c.topic: c.msgcount for c in reader.connections}
+    assert counts['/chip/ground_truth'] > 0 and counts['/mesh/mzi_c0_r0_phi/heater_command'] > 0
