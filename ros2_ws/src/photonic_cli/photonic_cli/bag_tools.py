@@ -588,7 +588,7 @@ def run_record(args: argparse.Namespace, stop_event: Optional[threading.Event] =
                 if left <= 0:
                     break
                 executor.spin_once(timeout_sec=min(left, _SPIN_SLICE_S))
-            drain(executor, [recorder])
+            drain(executor, recorder)
     except (BagError, OSError) as error:
         code = _fail('record', error)
     finally:

@@ -1,10 +1,10 @@
 """The recording node, like ``ros2 bag record``, and its process (``recorder``).
 
 Subscriptions are raw: each message is written in the CDR its publisher
-sent, never turned into a Python object and encoded again, which makes a
-recorded message cost a few microseconds of Python instead of ~50 (a 16x16
-mesh publishes ~500 messages per chip sample). The orchestrator runs this in
-a process of its own, so recording never takes the orchestrator's GIL.
+sent, never turned into a Python object and encoded again (the encode alone
+took 28 us per HeaterCommand; a 16x16 mesh publishes ~630 messages per chip
+sample). The orchestrator runs this in a process of its own, so recording
+never takes the orchestrator's GIL.
 """
 
 from __future__ import annotations
@@ -214,21 +214,16 @@ class Recorder(Node):
                                       received if stamp is None else stamp)
 
 
-def drain(executor: Any, recorders: Sequence[Recorder], quiet_s: float = 0.5,
+def drain(executor: Any, recorder: Recorder, quiet_s: float = 0.5,
           limit_s: float = 30.0) -> None:
-    """Write what the recorders' readers still hold: a lagging recorder loses nothing at exit.
+    """Write what the recorder's readers still hold: a lagging recorder loses nothing at exit.
 
     Stops once a spin of ``quiet_s`` brings no message, or after ``limit_s``.
     """
-    if not recorders:
-        return
-
-    def recorded() -> int:
-        return sum(sum(r.counts.values()) for r in recorders)
     deadline = time.monotonic() + limit_s
     last = -1
     while time.monotonic() < deadline:
-        count = recorded()
+        count = sum(recorder.counts.values())
         if count == last:
             return
         last = count
@@ -275,7 +270,7 @@ def main(args: Optional[list[str]] = None) -> None:
             if options.exit_with_parent and os.getppid() != parent:
                 recorder.get_logger().warning('the parent process is gone: closing the bag')
                 break
-        drain(executor, [recorder])
+        drain(executor, recorder)
     except BagError as error:
         print(f'recorder: error: {error}', file=sys.stderr, flush=True)
         sys.exit(2)
