@@ -73,14 +73,18 @@ class RecorderProcess:
         structure = node.structure
         first = [names.photocurrents(g) for g in structure.detector_groups() if g != 'receivers']
         first += [names.RECEIVERS] if structure.receiver_ids else []
+        lockstep = list(first)  # every sample: what the chip's recorder_window waits on
         for section_id in structure.all_section_ids:
             first += [names.heater_command(section_id), names.section_state(section_id),
                       names.section_config(section_id)]
+            lockstep.append(names.heater_command(section_id))
         # The ground truth last: the chip's wait_for_observers starts on it.
         self.process = subprocess.Popen(
             [sys.executable, '-m', 'photonic_ros.recorder', str(self.path),
              '--node-name', 'orchestrator_recorder', '--exit-with-parent',
-             '--first', *first, '--last', names.GROUND_TRUTH], stdin=subprocess.DEVNULL)
+             '--first', *first, '--last', names.GROUND_TRUTH,
+             '--progress-topics', *lockstep, '--progress-to', names.RECORDED],
+            stdin=subprocess.DEVNULL)
         self._logger = node.get_logger()
         self._logger.info(f'recording every topic to {self.path} (recorder pid '
                           f'{self.process.pid})')

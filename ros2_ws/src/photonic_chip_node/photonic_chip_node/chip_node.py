@@ -25,7 +25,10 @@ the chip by ``1 / sample_rate_hz`` and publishes sample ``k + 1``. The wait
 never blocks a callback: the command callback only records the answer and,
 when the sample is complete, starts a zero-period one-shot timer whose
 callback steps; a steady-clock timer of period ``lockstep_timeout_s``, reset
-at every publication, fires the timeout.
+at every publication, fires the timeout. With ``recorder_window`` W > 0 the
+chip also waits, without a time limit, until ``/chip/recorded`` reaches
+``t_(k - W)``: a recorder slower than the graph then sets the pace instead of
+falling behind until the writers' histories drop what it has not received.
 Readings of sample ``k`` are the result of the step that applied the answers
 to sample ``k - 1`` (sample 0: ``initial_voltage_v`` on every heater).
 
@@ -113,6 +116,10 @@ _RUNTIME_PARAMETERS: dict[str, tuple[Any, str, bool, Any, Any]] = {
     'wait_for_observers': (0, 'lockstep: before sample 0 also wait for this many subscribers '
                            'of /chip/ground_truth (a recorder or evaluator that must see the '
                            'run from its start)', True, (0, 1000), None),
+    'recorder_window': (0, 'lockstep: when > 0, publish sample k + 1 only once /chip/recorded '
+                        'says a recorder holds every lockstep topic up to sample k - window, '
+                        'so a recorder that must lose nothing sets the pace (0: off)', True,
+                        (0, 1_000_000), None),
     'initial_voltage_v': (0.0, 'voltage (V) on every heater before its first command', True,
                           None, (0.0, 1000.0)),
 }
@@ -193,6 +200,8 @@ class ChipNode(Node):
         self._dark_samples = int(value('dark_samples'))
         self._max_samples = int(value('max_samples'))
         self._wait_for_observers = int(value('wait_for_observers'))
+        self._recorder_window = int(value('recorder_window')) if self._lockstep else 0
+        self._recorded_ns = -1
         self._heater_index = {h: i for i, h in enumerate(structure.heater_ids)}
         self._section_heater = {s: self._heater_index[s] for s in structure.all_section_ids
                                 if s in self._heater_index}
@@ -223,6 +232,9 @@ class ChipNode(Node):
                 HeaterCommand, names.heater_command(section_id),
                 partial(self._on_heater_command, section_id), qos.LOCKSTEP)
             for section_id in self._section_heater}
+        if self._recorder_window:
+            self.create_subscription(ClockMessage, names.RECORDED, self._on_recorded,
+                                     qos.NEWEST)
         self.create_service(SetInputVector, names.SET_INPUT_VECTOR, self._on_set_input_vector)
         self.create_service(InjectDisturbance, names.INJECT_DISTURBANCE,
                             self._on_inject_disturbance)
@@ -467,7 +479,17 @@ class ChipNode(Node):
         return message
 
     def _sample_complete(self) -> bool:
-        return not self._waiting
+        return not self._waiting and self._recorder_caught_up()
+
+    def _recorder_caught_up(self) -> bool:
+        held_back = self._sample - self._recorder_window
+        return (not self._recorder_window or held_back < 0
+                or self._recorded_ns >= round(held_back * 1e9 / self._sample_rate_hz))
+
+    def _on_recorded(self, message: ClockMessage) -> None:
+        self._recorded_ns = max(self._recorded_ns,
+                                message.clock.sec * 1_000_000_000 + message.clock.nanosec)
+        self._request_advance_if_complete()
 
     def _request_advance_if_complete(self) -> None:
         if self._lockstep and self._running() and not self._advance_pending \
@@ -486,7 +508,14 @@ class ChipNode(Node):
         if not self._running():
             self._timeout_timer.cancel()
             return
-        if not self._sample_complete():
+        if not self._recorder_caught_up():
+            recorded = math.floor(self._recorded_ns * self._sample_rate_hz / 1e9)
+            self.get_logger().warning(
+                f'sample {self._sample}: waiting for the recorder (it holds every lockstep '
+                f'topic up to sample {recorded}; recorder_window {self._recorder_window})',
+                throttle_duration_sec=_WARN_THROTTLE_S)
+            return
+        if self._waiting:
             self.lockstep_timeouts += 1
             missing = tuple(s for s in self._expected if s not in self._answered)
             self._last_timeout_missing = missing

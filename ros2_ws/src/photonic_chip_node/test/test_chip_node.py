@@ -266,6 +266,29 @@ def test_lockstep_with_no_expected_sections_steps_without_waiting(graph):
     assert chip.lockstep_timeouts == 0 and chip.unconnected() == ((), ())
 
 
+def test_recorder_window_holds_the_chip_until_the_recorder_reports_it_caught_up(graph):
+    """With recorder_window W the chip publishes k + 1 only once /chip/recorded >= t_(k - W)."""
+    from builtin_interfaces.msg import Time
+    structure = make_structure('paper')
+    observer = graph.add(Observer(graph.context, structure))
+    graph.add(FakeController(graph.context, structure, PAPER_VOLTAGES))
+    recorder = graph.add(Node('fake_recorder', context=graph.context))
+    recorded = recorder.create_publisher(Clock, names.RECORDED, qos.NEWEST)
+    chip = graph.chip(chip='paper', recorder_window=3, lockstep_timeout_s=0.05,
+                      startup_timeout_s=10.0, max_samples=20)
+    # Nothing recorded: samples 0..3, then the chip waits (the lockstep timeout does
+    # not step it, and it is no lockstep timeout: every section answered).
+    assert graph.until(lambda: observer.has_sample(3))
+    assert not graph.until(lambda: observer.latest() > 3, timeout_s=0.5)
+    assert graph.until(lambda: recorded.get_subscription_count() == 1)
+    recorded.publish(Clock(clock=Time(nanosec=2 * 10 ** 6)))  # t_2 at 1 kHz
+    assert graph.until(lambda: observer.has_sample(6))
+    assert not graph.until(lambda: observer.latest() > 6, timeout_s=0.5)
+    recorded.publish(Clock(clock=Time(nanosec=16 * 10 ** 6)))
+    assert graph.until(lambda: chip.samples_stepped == 20)
+    assert chip.lockstep_timeouts == 0
+
+
 def _run_mesh(graph, seed, samples=6):
     structure = make_structure('mesh', 4)
     voltages = {s: 1.0 + 0.5 * i for i, s in enumerate(structure.all_section_ids)}

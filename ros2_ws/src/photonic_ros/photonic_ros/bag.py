@@ -16,8 +16,9 @@ file ``<dirname>_0.mcap`` (profile ``ros2``, schemas ``ros2msg``, messages
   two copies differ.
 * Crash safety: chunks are closed after ``chunk_size`` bytes or
   ``flush_period_s`` seconds and written straight through to the file, and
-  ``metadata.yaml`` is replaced atomically every ``flush_period_s`` (and on
-  ``flush``) with the counts of what is on disk. A recorder killed mid-run
+  ``metadata.yaml`` is replaced atomically every ``flush_period_s`` (less
+  often if rendering it takes over a tenth of that; always on ``flush``)
+  with the counts of what is on disk. A recorder killed mid-run
   leaves complete chunks plus at most one torn record; ``recover`` rebuilds
   a finished MCAP (summary and indexes) and ``metadata.yaml`` from that,
   like ``ros2 bag reindex``.
@@ -441,7 +442,8 @@ class BagWriter:
     ``chunk_size`` bytes of messages or ``flush_period_s`` seconds (checked on
     each write and by ``flush_if_due``), written through to the file;
     ``metadata.yaml`` is replaced with the counts of what is on disk every
-    ``flush_period_s`` and by ``flush`` (a 16x16 bag's metadata is ~1 MB).
+    ``flush_period_s``, less often when rendering it takes more than a tenth
+    of the time (a 16x16 bag's metadata is ~1 MB), and by ``flush``.
     ``close`` (or leaving the ``with`` block) writes the summary and the final
     metadata.
     """
@@ -481,6 +483,8 @@ class BagWriter:
         self._pending_bytes = 0
         self._pending_messages = 0
         self._metadata_stale = False
+        self._metadata_written = 0.0
+        self._metadata_period_s = flush_period_s
         self._last_flush = time.monotonic()
         self._closed = False
         self._write_metadata()
@@ -572,13 +576,19 @@ class BagWriter:
             self._last_ns = log_time_ns
         self._pending_messages += 1
         self._pending_bytes += len(data) + _MESSAGE_RECORD_OVERHEAD
-        if time.monotonic() - self._last_flush >= self._flush_period_s:
-            self.flush()
-        elif self._pending_bytes >= self._chunk_size:
+        self._flush_due()
+
+    def _flush_due(self) -> None:
+        now = time.monotonic()
+        if self._pending_messages and (self._pending_bytes >= self._chunk_size
+                                       or now - self._last_flush >= self._flush_period_s):
             self._close_chunk()
+        if self._metadata_stale and now - self._metadata_written >= self._metadata_period_s:
+            self._write_metadata()
 
     def _close_chunk(self) -> None:
         self._writer.flush()
+        self._last_flush = time.monotonic()
         self._pending_messages = self._pending_bytes = 0
         self._mark_on_disk()
         self._metadata_stale = True
@@ -586,18 +596,15 @@ class BagWriter:
     def flush(self) -> None:
         """Close the chunk in progress, write it to the file, refresh ``metadata.yaml``."""
         self._check_open()
-        self._last_flush = time.monotonic()
         if self._pending_messages:
             self._close_chunk()
         if self._metadata_stale:
             self._write_metadata()
-            self._metadata_stale = False
 
     def flush_if_due(self) -> None:
-        """Flush when messages have waited ``flush_period_s`` (call it from a timer)."""
-        if (not self._closed and (self._pending_messages or self._metadata_stale)
-                and time.monotonic() - self._last_flush >= self._flush_period_s):
-            self.flush()
+        """Close a chunk and refresh ``metadata.yaml`` when due (call it from a timer)."""
+        if not self._closed:
+            self._flush_due()
 
     def close(self) -> None:
         """Write the remaining messages, the summary and the final ``metadata.yaml``."""
@@ -635,7 +642,14 @@ class BagWriter:
                              self._custom_data)
 
     def _write_metadata(self) -> None:
+        start = time.monotonic()
         _write_atomically(self.directory / METADATA_FILE, _metadata_yaml(self._metadata()))
+        self._metadata_written = time.monotonic()
+        self._metadata_stale = False
+        # At most a tenth of the time on it: a 16x16 graph's metadata (topics with
+        # ~260 publishers' QoS each) took most of the recorder's thread once a second.
+        self._metadata_period_s = max(self._flush_period_s,
+                                      10.0 * (self._metadata_written - start))
 
 
 # --- reading truncated files and recovery ----------------------------------------------

@@ -12,6 +12,8 @@ SET_INPUT_VECTOR = '/chip/set_input_vector'
 INJECT_DISTURBANCE = '/chip/inject_disturbance'
 SET_LASER = '/chip/set_laser'
 CLOCK = '/clock'
+# rosgraph_msgs/Clock from a recorder: the time up to which it holds every lockstep topic.
+RECORDED = '/chip/recorded'
 DIAGNOSTICS = '/diagnostics'
 
 

@@ -17,6 +17,11 @@ LOCKSTEP = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
 TELEMETRY = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=50,
                        reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.VOLATILE)
+# A value where only the newest counts (the recorder's progress): a lost one is
+# superseded by the next, where reliable delivery would hold the next back for a repair.
+NEWEST = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                    reliability=ReliabilityPolicy.BEST_EFFORT,
+                    durability=DurabilityPolicy.VOLATILE)
 LATCHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                      reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)

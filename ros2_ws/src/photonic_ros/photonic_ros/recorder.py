@@ -18,17 +18,21 @@ import sys
 import time
 from typing import Any, Optional, Sequence, Union
 
+from builtin_interfaces.msg import Time
 import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 from rclpy.utilities import remove_ros_args
+from rosgraph_msgs.msg import Clock as ClockMessage
 
 from .bag import BagError, BagWriter, DEFAULT_CHUNK_SIZE, DEFAULT_FLUSH_PERIOD_S, message_class
+from . import qos
 from .runner import make_executor, StopFlag
 
 _SPIN_SLICE_S = 0.1
+PROGRESS_PERIOD_S = 0.02
 _STAMP = {b'\x00\x00': struct.Struct('>iI'), b'\x00\x01': struct.Struct('<iI')}  # CDR BE/LE
 
 
@@ -70,6 +74,10 @@ class Recorder(Node):
     every topic in ``first`` is subscribed and matched to a publisher: a
     publisher that waits for a subscriber on a ``last`` topic (the chip's
     ``wait_for_observers``) then starts after the recorder hears the others.
+    With ``progress_to``, every ``PROGRESS_PERIOD_S`` it publishes there (a
+    rosgraph_msgs/Clock) the latest header stamp that every topic of
+    ``progress_topics`` has reached in the bag, for a lockstep chip to wait on
+    (its ``recorder_window``).
     """
 
     def __init__(self, directory: Union[str, Path], *, node_name: str = 'bag_recorder',
@@ -77,7 +85,9 @@ class Recorder(Node):
                  first: Sequence[str] = (), last: Sequence[str] = (),
                  discovery_period_s: float = 0.5, depth: int = 1000,
                  include_hidden: bool = False, chunk_size: int = DEFAULT_CHUNK_SIZE,
-                 flush_period_s: float = DEFAULT_FLUSH_PERIOD_S, **node_kwargs: Any) -> None:
+                 flush_period_s: float = DEFAULT_FLUSH_PERIOD_S,
+                 progress_topics: Sequence[str] = (), progress_to: Optional[str] = None,
+                 **node_kwargs: Any) -> None:
         super().__init__(node_name, **node_kwargs)
         if depth < 0:
             raise BagError(f'depth must be 0 (keep all) or positive, got {depth}')
@@ -95,6 +105,14 @@ class Recorder(Node):
         self._skipped: set[str] = set()
         self.get_logger().info(f'recording to {self._writer.directory}')
         self._timer = self.create_timer(discovery_period_s, self._on_timer)
+        self._latest: dict[str, int] = {}  # progress topic -> newest stamp written (ns)
+        self._progress = set(progress_topics)
+        self._progress_sent = -1
+        self._progress_publisher = None
+        if progress_to:
+            self._progress_publisher = self.create_publisher(ClockMessage, progress_to,
+                                                             qos.NEWEST)
+            self._progress_timer = self.create_timer(PROGRESS_PERIOD_S, self._publish_progress)
         self._discover()
 
     @property
@@ -212,6 +230,17 @@ class Recorder(Node):
         stamp = header_stamp_ns(data) if stamped else None
         self._writer.write_serialized(topic, data, received,
                                       received if stamp is None else stamp)
+        if stamp is not None and topic in self._progress:
+            self._latest[topic] = max(stamp, self._latest.get(topic, stamp))
+
+    def _publish_progress(self) -> None:
+        if self._writer.closed or len(self._latest) < len(self._progress):
+            return
+        reached = min(self._latest.values())
+        if reached > self._progress_sent:
+            self._progress_sent = reached
+            stamp = Time(sec=reached // 1_000_000_000, nanosec=reached % 1_000_000_000)
+            self._progress_publisher.publish(ClockMessage(clock=stamp))
 
 
 def drain(executor: Any, recorder: Recorder, quiet_s: float = 0.5,
@@ -243,6 +272,10 @@ def _parser() -> argparse.ArgumentParser:
                         help='topics whose publishers must be matched before the --last ones '
                         'are subscribed')
     parser.add_argument('--last', nargs='+', default=[], help='topics subscribed last')
+    parser.add_argument('--progress-topics', nargs='+', default=[],
+                        help='stamped topics whose common recorded time is published')
+    parser.add_argument('--progress-to', help='topic (rosgraph_msgs/Clock) to publish that '
+                        'time on, e.g. /chip/recorded for the chip recorder_window')
     parser.add_argument('--node-name', default='bag_recorder', help='name of the node')
     parser.add_argument('--exit-with-parent', action='store_true',
                         help='stop (and close the bag) when the process that started this '
@@ -262,7 +295,8 @@ def main(args: Optional[list[str]] = None) -> None:
     try:
         recorder = Recorder(options.output, node_name=options.node_name, topics=options.topics,
                             exclude=options.exclude, first=options.first, last=options.last,
-                            depth=0)
+                            depth=0, progress_topics=options.progress_topics,
+                            progress_to=options.progress_to)
         executor = make_executor('events')
         executor.add_node(recorder)
         while rclpy.ok() and not stop.stop:

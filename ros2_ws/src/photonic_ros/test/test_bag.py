@@ -341,6 +341,41 @@ def test_header_stamp_is_read_from_the_cdr_bytes_in_either_byte_order():
     assert header_stamp_ns(b'\x00\x0a' + little[2:]) is None  # XCDR2: not plain CDR
 
 
+def test_recorder_publishes_when_all_progress_topics_are_in(ros_context, spin_until, tmp_path):
+    source = Node('bag_progress_source', context=ros_context)
+    fast = source.create_publisher(Photocurrents, '/bag_progress/a', qos.LOCKSTEP)
+    slow = source.create_publisher(Photocurrents, '/bag_progress/b', qos.LOCKSTEP)
+    progress = []
+    source.create_subscription(Clock, '/bag_progress/recorded',
+                               lambda m: progress.append(m.clock.sec * 10 ** 9 + m.clock.nanosec),
+                               qos.NEWEST)
+    topics = ['/bag_progress/a', '/bag_progress/b']
+    recorder = Recorder(tmp_path / 'progress', node_name='bag_progress_recorder',
+                        context=ros_context, topics=topics, discovery_period_s=0.1,
+                        progress_topics=topics, progress_to='/bag_progress/recorded')
+    executor = make_executor('events', ros_context)
+    executor.add_node(source)
+    executor.add_node(recorder)
+    try:
+        assert spin_until(executor, lambda: fast.get_subscription_count() == 1
+                          and slow.get_subscription_count() == 1, 15.0)
+        for sample in range(30):
+            fast.publish(photocurrents(sample))
+        assert not spin_until(executor, lambda: progress, 0.3)  # /b has nothing yet
+        slow.publish(photocurrents(12))
+        want = _stamp_of(photocurrents(12))  # older than /a's 29
+        assert spin_until(executor, lambda: progress and progress[-1] == want, 10.0), progress
+    finally:
+        recorder.close()
+        executor.shutdown()
+        recorder.destroy_node()
+        source.destroy_node()
+
+
+def _stamp_of(message):
+    return message.header.stamp.sec * 10 ** 9 + message.header.stamp.nanosec
+
+
 def test_recorder_process_writes_everything_published_before_its_sigint(ros_context,
                                                                         spin_until, tmp_path):
     """``python -m photonic_ros.recorder``: SIGINT drains the readers, then closes the bag."""
