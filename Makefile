@@ -40,7 +40,7 @@ test-core: setup
 # vectors, print the table beside the paper's bits, record the bag, shut down.
 demo: setup
 	@$(IN_ENV) python -m photonic_mesh.demo
-	@$(IN_ENV) env ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST photonic mvm \
+	@$(IN_ENV) photonic mvm \
 		ros2_ws/src/photonic_cli/config/paper_mvm.yaml --report reports/paper_mvm.json
 
 lint: setup

@@ -10,8 +10,10 @@ at import time happens before any test imports rclpy:
   socket (released by the kernel even if pytest is killed), skipping domains
   whose Fast DDS shared-memory ports a live process holds; set
   ``PHOTONIC_TEST_ROS_DOMAIN_ID`` to force one;
-* discovery stays on this machine (``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``),
-  and settings of the caller's shell that would leak in are dropped;
+* discovery stays on this machine through the project's Fast DDS profile
+  (``FASTDDS_PROFILE``, with ``ROS_AUTOMATIC_DISCOVERY_RANGE=SYSTEM_DEFAULT``
+  as ``scripts/env.sh`` sets them), and settings of the caller's shell that
+  would leak in are dropped;
 * ROS log files go to the run's temporary folder, not ``~/.ros/log``;
 * Fast DDS shared-memory files in ``/dev/shm`` that this run created and whose
   owning processes are gone are removed at the end of the session; the
@@ -38,6 +40,8 @@ import warnings
 import pytest
 
 SHM_DIR = Path('/dev/shm')
+FASTDDS_PROFILE = (Path(__file__).resolve().parent / 'ros2_ws' / 'src' / 'photonic_ros' / 'config'
+                   / 'fastdds_localhost.xml')
 # Fast DDS 2.x names its files fastrtps_*, 3.x fastdds_*: a segment or port
 # file, its lock files (_el, _sl) and, for ports, a named semaphore.
 _SHM_FILE = re.compile(
@@ -168,11 +172,12 @@ def _apply_ros_test_environment() -> int:
     domain_id, reservation = _reserve_domain_id()
     globals()['_DOMAIN_RESERVATION'] = reservation  # keep it open until exit
     os.environ['ROS_DOMAIN_ID'] = str(domain_id)
-    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-    # Caller settings that would widen discovery or conflict with the range.
+    # Caller settings that would widen discovery or conflict with the profile.
     for name in ('ROS_LOCALHOST_ONLY', 'ROS_STATIC_PEERS', 'ROS_DISCOVERY_SERVER',
-                 'ROS_SUPER_CLIENT', 'FASTRTPS_DEFAULT_PROFILES_FILE'):
+                 'ROS_SUPER_CLIENT', 'FASTDDS_DEFAULT_PROFILES_FILE'):
         os.environ.pop(name, None)
+    os.environ['FASTRTPS_DEFAULT_PROFILES_FILE'] = str(FASTDDS_PROFILE)
+    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'SYSTEM_DEFAULT'
     return domain_id
 
 
@@ -185,7 +190,7 @@ _SHM_BEFORE_SESSION = _shm_snapshot()
 def pytest_report_header(config: pytest.Config) -> str:
     """Show the run's ROS isolation settings in the header."""
     return (f'ROS_DOMAIN_ID={ROS_DOMAIN_ID} '
-            f'ROS_AUTOMATIC_DISCOVERY_RANGE={os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"]}')
+            f'FASTRTPS_DEFAULT_PROFILES_FILE={os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"]}')
 
 
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:

@@ -13,15 +13,11 @@ Run: ``python benchmarks/dds_burst.py [--topics 300,700] [--samples 60] [--hogs 
 from __future__ import annotations
 
 import argparse
-import os
 import subprocess
 import sys
 import time
 
-# Benchmarks stay on this machine unless the caller chose otherwise.
-os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-
-from report import write_report  # noqa: E402
+from report import write_report
 
 DEPTH = 1000
 

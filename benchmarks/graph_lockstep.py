@@ -20,18 +20,16 @@ import tempfile
 import time
 from pathlib import Path
 
-os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+import rclpy
+from rclpy.node import Node
 
-import rclpy  # noqa: E402
-from rclpy.node import Node  # noqa: E402
+from photonic_interfaces.msg import GroundTruth
+from photonic_ros import names, qos
+from photonic_cli.processes import free_port
+from photonic_ros.runner import make_executor
 
-from photonic_interfaces.msg import GroundTruth  # noqa: E402
-from photonic_ros import names, qos  # noqa: E402
-from photonic_cli.processes import free_port  # noqa: E402
-from photonic_ros.runner import make_executor  # noqa: E402
-
-from rclpy_floor import ticks_per_second as floor_ticks_per_second  # noqa: E402
-from report import write_report  # noqa: E402
+from rclpy_floor import ticks_per_second as floor_ticks_per_second
+from report import write_report
 
 CONFIG = """\
 chip: {{chip: {chip}, n_modes: {n}, seed: 1, noise_profile: ideal, clock_mode: lockstep,

@@ -11,20 +11,16 @@ Run: ``python benchmarks/rclpy_floor.py [--nodes 3,12,56,240] [--ticks 300]``.
 from __future__ import annotations
 
 import argparse
-import os
 import time
 
-# Benchmarks stay on this machine unless the caller chose otherwise.
-os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+import rclpy
+from rclpy.node import Node
 
-import rclpy  # noqa: E402
-from rclpy.node import Node  # noqa: E402
+from photonic_interfaces.msg import HeaterCommand, Photocurrents
+from photonic_ros import qos
+from photonic_ros.runner import make_executor
 
-from photonic_interfaces.msg import HeaterCommand, Photocurrents  # noqa: E402
-from photonic_ros import qos  # noqa: E402
-from photonic_ros.runner import make_executor  # noqa: E402
-
-from report import write_report  # noqa: E402
+from report import write_report
 
 SINGLE_MAX_NODES = 60
 

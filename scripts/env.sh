@@ -55,6 +55,16 @@ esac
 export ROS_VERSION=2 ROS_PYTHON_VERSION=3 ROS_DISTRO=jazzy
 # Fast DDS is the only middleware the wheels ship; name it explicitly.
 export RMW_IMPLEMENTATION="${RMW_IMPLEMENTATION:-rmw_fastrtps_cpp}"
+# Discovery on this machine through the project's Fast DDS profile, which also
+# sizes the shared-memory transport for big meshes (README "Middleware"). The
+# rmw's LOCALHOST range would add a default shared-memory transport beside the
+# profile's, so the range becomes SYSTEM_DEFAULT. A profile of your own, or
+# another range (SUBNET for a graph over several machines), is left alone.
+if [ -z "${FASTRTPS_DEFAULT_PROFILES_FILE:-}" ] \
+        && [ "${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}" = LOCALHOST ]; then
+    export FASTRTPS_DEFAULT_PROFILES_FILE="$_photonic_root/ros2_ws/src/photonic_ros/config/fastdds_localhost.xml"
+    export ROS_AUTOMATIC_DISCOVERY_RANGE=SYSTEM_DEFAULT
+fi
 
 case "$_photonic_flags" in *u*) set -u ;; esac
 unset _photonic_root _photonic_flags _photonic_site _photonic_dir

@@ -20,8 +20,8 @@ if not _domain_id.isdigit() or not 1 <= int(_domain_id) <= 101:
     raise pytest.UsageError(
         f'ROS_DOMAIN_ID={_domain_id!r}: the repository-root conftest.py did not run; '
         'run pytest from inside the repository')
-if os.environ.get('ROS_AUTOMATIC_DISCOVERY_RANGE') != 'LOCALHOST':
-    raise pytest.UsageError('ROS_AUTOMATIC_DISCOVERY_RANGE is not LOCALHOST')
+if not os.environ.get('FASTRTPS_DEFAULT_PROFILES_FILE', '').endswith('fastdds_localhost.xml'):
+    raise pytest.UsageError('the localhost Fast DDS profile is not set')
 
 
 @pytest.fixture(scope='session')

@@ -252,7 +252,9 @@ def test_core_tests_import_the_source_tree():
 def test_run_has_its_own_domain():
     domain_id = int(os.environ['ROS_DOMAIN_ID'])
     assert 1 <= domain_id <= 101
-    assert os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'LOCALHOST'
+    assert os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'SYSTEM_DEFAULT'
+    assert Path(os.environ['FASTRTPS_DEFAULT_PROFILES_FILE']) == (
+        WORKSPACE_SRC / 'photonic_ros' / 'config' / 'fastdds_localhost.xml')
     if os.environ.get('PHOTONIC_TEST_ROS_DOMAIN_ID'):
         pytest.skip('domain forced by PHOTONIC_TEST_ROS_DOMAIN_ID')
     probe = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
@@ -261,6 +263,60 @@ def test_run_has_its_own_domain():
             probe.bind(f'\0photonic_mesh.test.ros_domain.{domain_id}')
     finally:
         probe.close()
+
+
+_IDLE_NODE = """
+import rclpy
+from photonic_interfaces.msg import Photocurrents
+rclpy.init()
+node = rclpy.create_node('idle')
+node.create_subscription(Photocurrents, '/test_workspace/idle', lambda m: None, 10)
+print('ready', flush=True)
+while True:
+    rclpy.spin_once(node, timeout_sec=1.0)
+"""
+
+
+def _participant_of(env: dict) -> tuple[set[str], dict[str, int]]:
+    """Start a node under ``env``; return its UDP addresses and its shm ports' sizes."""
+    process = subprocess.Popen([sys.executable, '-c', _IDLE_NODE], stdout=subprocess.PIPE,
+                               text=True, env=env)
+    try:
+        assert process.stdout is not None
+        assert process.stdout.readline().strip() == 'ready'
+        pid = process.pid
+        inodes = {os.readlink(f'/proc/{pid}/fd/{fd}')[len('socket:['):-1]
+                  for fd in os.listdir(f'/proc/{pid}/fd')
+                  if os.readlink(f'/proc/{pid}/fd/{fd}').startswith('socket:[')}
+        addresses = set()
+        for line in Path('/proc/net/udp').read_text().splitlines()[1:]:
+            fields = line.split()
+            if fields[9] in inodes:
+                address = fields[1].split(':')[0]
+                addresses.add(socket.inet_ntoa(bytes.fromhex(address)[::-1]))
+        ports = {}
+        for line in Path(f'/proc/{pid}/maps').read_text().splitlines():
+            path = line.split()[-1]
+            if '/fastrtps_port' in path and Path(path).exists():
+                ports[path] = Path(path).stat().st_size
+        return addresses, ports
+    finally:
+        process.kill()
+        process.wait(timeout=10)
+        process.stdout.close()
+
+
+@pytest.mark.ros
+def test_fastdds_profile_keeps_traffic_local_and_sizes_the_shm_ports(fastdds_shm_cleanup):
+    addresses, ports = _participant_of(dict(os.environ))
+    assert addresses == {'127.0.0.1'}, addresses
+    # The rmw's own localhost setup, without the profile: default shm ports.
+    plain = {key: value for key, value in os.environ.items()
+             if key != 'FASTRTPS_DEFAULT_PROFILES_FILE'}
+    plain['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    _, default_ports = _participant_of(plain)
+    assert ports and default_ports
+    assert min(ports.values()) > min(default_ports.values()), (ports, default_ports)
 
 
 _KILLED_NODE = """

@@ -15,7 +15,7 @@ def _data_files():
         ('share/' + package_name, ['package.xml']),
     ]
     here = os.path.dirname(os.path.abspath(__file__))
-    for folder, pattern in (('config', '*.yaml'), ('launch', '*.py')):
+    for folder, pattern in (('config', '*.yaml'), ('config', '*.xml'), ('launch', '*.py')):
         found = sorted(glob(os.path.join(folder, pattern), root_dir=here))
         if found:
             files.append((os.path.join('share', package_name, folder), found))

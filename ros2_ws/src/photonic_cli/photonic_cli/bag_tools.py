@@ -53,7 +53,7 @@ from __future__ import annotations
 import argparse
 from dataclasses import dataclass, field
 import heapq
-import importlib
+import math
 from pathlib import Path
 import re
 import signal
@@ -64,7 +64,8 @@ from typing import Any, Callable, Iterable, Iterator, Optional, Sequence
 
 import yaml
 
-from photonic_ros.bag import BagError, MCAP_MAGIC, METADATA_FILE
+from photonic_ros.bag import BagError, MCAP_MAGIC, METADATA_FILE, schema_text
+from photonic_ros.bag import message_class as import_message_class
 SQLITE_MAGIC = b'SQLite format 3\x00'
 SCHEMA_ENCODINGS = ('ros2msg', 'ros2idl')
 CLOCK_TYPE = 'rosgraph_msgs/msg/Clock'
@@ -567,7 +568,7 @@ def run_record(args: argparse.Namespace, stop_event: Optional[threading.Event] =
         return _fail('record', f'{directory} already exists: a bag is always written to a new '
                      'directory, nothing is overwritten')
     from photonic_ros.recorder import drain, Recorder
-    from photonic_ros.runner import make_executor
+    from photonic_ros.runner import make_executor, spin_until_stopped
 
     context = _start_rclpy()
     recorder = executor = None
@@ -582,12 +583,9 @@ def run_record(args: argparse.Namespace, stop_event: Optional[threading.Event] =
             executor.add_node(recorder)
             print(f'photonic bag record: recording to {directory} (Ctrl-C to stop)',
                   flush=True)
-            end = None if args.duration is None else time.monotonic() + args.duration
-            while not stop.stopped and context.ok():
-                left = _SPIN_SLICE_S if end is None else end - time.monotonic()
-                if left <= 0:
-                    break
-                executor.spin_once(timeout_sec=min(left, _SPIN_SLICE_S))
+            end = math.inf if args.duration is None else time.monotonic() + args.duration
+            spin_until_stopped(executor, context, _SPIN_SLICE_S,
+                               until=lambda: stop.stopped or time.monotonic() >= end)
             drain(executor, recorder)
     except (BagError, OSError) as error:
         code = _fail('record', error)
@@ -616,19 +614,12 @@ def _absolute(topic: str) -> str:
 # --- play: types and QoS ---------------------------------------------------------------
 
 def message_class(type_name: str, where: str = '') -> type:
-    """
-    Import the rclpy class of ``pkg/msg/Type`` (``BadBag`` if it is not installed).
-
-    ``where`` (e.g. ``bag: topic /x``) starts the error message.
-    """
-    parts = type_name.split('/')
-    package, name = parts[0], parts[-1]
-    where = f'{where}: ' if where else ''
+    """Import the class of ``pkg/msg/Type``; ``BadBag`` (starting with ``where``) if missing."""
     try:
-        return getattr(importlib.import_module(f'{package}.msg'), name)
-    except (ImportError, AttributeError):
-        raise BadBag(f'{where}message type {type_name} is not installed (no Python module '
-                     f'{package}.msg.{name}): it cannot be published') from None
+        return import_message_class(type_name)
+    except BagError as error:
+        where = f'{where}: ' if where else ''
+        raise BadBag(f'{where}{error}: it cannot be published') from None
 
 
 def _normalised_definition(text: str) -> list[str]:
@@ -642,7 +633,6 @@ def _normalised_definition(text: str) -> list[str]:
 
 def schema_mismatch(type_name: str, bag_schema: str) -> bool:
     """Tell whether a bag's ``ros2msg`` text differs from the installed definition."""
-    from photonic_ros.bag import BagError, schema_text
     try:
         installed = schema_text(type_name)
     except BagError:

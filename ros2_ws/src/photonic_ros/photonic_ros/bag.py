@@ -251,12 +251,13 @@ def _rclpy_type_name(cls: type) -> Optional[str]:
 
 
 def message_class(type_name: str) -> type:
+    """Import the rclpy class of ``pkg/msg/Type`` (``BagError`` if it is not installed)."""
     package, name = _split_type(type_name)
     try:
         return getattr(importlib.import_module(f'{package}.msg'), name)
     except (ImportError, AttributeError):
-        raise BagError(f'message type {type_name} has no Python module (is {package} '
-                       'built and sourced?)') from None
+        raise BagError(f'message type {type_name} is not installed (no Python module '
+                       f'{package}.msg.{name})') from None
 
 
 # --- YAML: QoS profiles and metadata -------------------------------------------------

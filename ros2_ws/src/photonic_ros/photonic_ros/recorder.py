@@ -29,10 +29,11 @@ from rosgraph_msgs.msg import Clock as ClockMessage
 
 from .bag import BagError, BagWriter, DEFAULT_CHUNK_SIZE, DEFAULT_FLUSH_PERIOD_S, message_class
 from . import qos
-from .runner import make_executor, StopFlag
+from .runner import make_executor, spin_until_stopped, StopFlag
 
 _SPIN_SLICE_S = 0.1
 PROGRESS_PERIOD_S = 0.02
+STALL_WARNING_S = 10.0
 _STAMP = {b'\x00\x00': struct.Struct('>iI'), b'\x00\x01': struct.Struct('<iI')}  # CDR BE/LE
 
 
@@ -108,6 +109,7 @@ class Recorder(Node):
         self._latest: dict[str, int] = {}  # progress topic -> newest stamp written (ns)
         self._progress = set(progress_topics)
         self._progress_sent = -1
+        self._stall: Optional[tuple[float, int]] = None  # (since, newest stamp then)
         self._progress_publisher = None
         if progress_to:
             self._progress_publisher = self.create_publisher(ClockMessage, progress_to,
@@ -175,10 +177,10 @@ class Recorder(Node):
             for topic, types in deferred:
                 self._subscribe(topic, types)
         # Once every first topic's subscription has matched a publisher, and one
-        # discovery period later, so the publishers' side has matched it too.
-        self._first_done = all(topic in self._recording
-                               and self._recording[topic].get_publisher_count() > 0
-                               for topic in self._first)
+        # discovery period later, so the publishers' side has matched it too; it stays done.
+        self._first_done = self._first_done or all(
+            topic in self._recording and self._recording[topic].get_publisher_count() > 0
+            for topic in self._first)
 
     def _skip(self, topic: str, reason: str) -> None:
         self._skipped.add(topic)
@@ -234,9 +236,21 @@ class Recorder(Node):
             self._latest[topic] = max(stamp, self._latest.get(topic, stamp))
 
     def _publish_progress(self) -> None:
-        if self._writer.closed or len(self._latest) < len(self._progress):
+        if self._writer.closed or not self._latest:
             return
-        reached = min(self._latest.values())
+        reached = min(self._latest.values()) if len(self._latest) == len(self._progress) else -1
+        newest = max(self._latest.values())
+        now = time.monotonic()
+        if reached > self._progress_sent or self._stall is None:
+            self._stall = (now, newest)
+        elif newest > self._stall[1] and now - self._stall[0] > STALL_WARNING_S:
+            # Other progress topics move on, these do not: the chip will wait for them.
+            behind = sorted(t for t in self._progress if self._latest.get(t, -1) <= reached)
+            self.get_logger().warning(
+                f'{len(behind)} of {len(self._progress)} progress topics have recorded nothing '
+                f'new for {now - self._stall[0]:.0f} s while the others went on: '
+                f'{", ".join(behind[:5])}{", ..." if len(behind) > 5 else ""}')
+            self._stall = (now, newest)
         if reached > self._progress_sent:
             self._progress_sent = reached
             stamp = Time(sec=reached // 1_000_000_000, nanosec=reached % 1_000_000_000)
@@ -292,6 +306,13 @@ def main(args: Optional[list[str]] = None) -> None:
     rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     stop.install()
     recorder = executor = None
+
+    def parent_gone() -> bool:
+        gone = options.exit_with_parent and os.getppid() != parent
+        if gone:
+            recorder.get_logger().warning('the parent process is gone: closing the bag')
+        return gone
+
     try:
         recorder = Recorder(options.output, node_name=options.node_name, topics=options.topics,
                             exclude=options.exclude, first=options.first, last=options.last,
@@ -299,11 +320,7 @@ def main(args: Optional[list[str]] = None) -> None:
                             progress_to=options.progress_to)
         executor = make_executor('events')
         executor.add_node(recorder)
-        while rclpy.ok() and not stop.stop:
-            executor.spin_once(timeout_sec=_SPIN_SLICE_S)
-            if options.exit_with_parent and os.getppid() != parent:
-                recorder.get_logger().warning('the parent process is gone: closing the bag')
-                break
+        spin_until_stopped(executor, None, _SPIN_SLICE_S, stop, until=parent_gone)
         drain(executor, recorder)
     except BagError as error:
         print(f'recorder: error: {error}', file=sys.stderr, flush=True)

@@ -46,9 +46,11 @@ def make_executor(kind: str = 'events', context: rclpy.context.Context | None = 
 
 
 def spin_until_stopped(executor: Any, context: rclpy.context.Context | None = None,
-                       timeout_sec: float = 0.1, stop: StopFlag | None = None) -> None:
-    """Drive ``executor`` with ``spin_once`` until the context shuts down or ``stop``."""
-    while rclpy.ok(context=context) and not (stop is not None and stop.stop):
+                       timeout_sec: float = 0.1, stop: StopFlag | None = None,
+                       until: Callable[[], bool] | None = None) -> None:
+    """Drive ``executor`` with ``spin_once`` until shutdown, ``stop`` or ``until()``."""
+    while (rclpy.ok(context=context) and not (stop is not None and stop.stop)
+           and not (until is not None and until())):
         try:
             executor.spin_once(timeout_sec=timeout_sec)
         except (KeyboardInterrupt, ExternalShutdownException):

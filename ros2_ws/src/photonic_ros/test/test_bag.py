@@ -34,6 +34,7 @@ import yaml
 
 from photonic_interfaces.msg import HeaterCommand, Photocurrents
 from photonic_ros import qos
+from photonic_ros import recorder as recorder_module
 from photonic_ros.bag import (BagError, BagWriter, qos_yaml, read_counts, recover,
                               schema_text, SCHEMA_SEPARATOR)
 from photonic_ros.recorder import header_stamp_ns, Recorder
@@ -341,7 +342,9 @@ def test_header_stamp_is_read_from_the_cdr_bytes_in_either_byte_order():
     assert header_stamp_ns(b'\x00\x0a' + little[2:]) is None  # XCDR2: not plain CDR
 
 
-def test_recorder_publishes_when_all_progress_topics_are_in(ros_context, spin_until, tmp_path):
+def test_recorder_publishes_when_all_progress_topics_are_in(ros_context, spin_until, tmp_path,
+                                                            monkeypatch):
+    monkeypatch.setattr(recorder_module, 'STALL_WARNING_S', 0.2)
     source = Node('bag_progress_source', context=ros_context)
     fast = source.create_publisher(Photocurrents, '/bag_progress/a', qos.LOCKSTEP)
     slow = source.create_publisher(Photocurrents, '/bag_progress/b', qos.LOCKSTEP)
@@ -353,6 +356,8 @@ def test_recorder_publishes_when_all_progress_topics_are_in(ros_context, spin_un
     recorder = Recorder(tmp_path / 'progress', node_name='bag_progress_recorder',
                         context=ros_context, topics=topics, discovery_period_s=0.1,
                         progress_topics=topics, progress_to='/bag_progress/recorded')
+    logged = []
+    monkeypatch.setattr(recorder.get_logger(), 'warning', logged.append)
     executor = make_executor('events', ros_context)
     executor.add_node(source)
     executor.add_node(recorder)
@@ -362,6 +367,11 @@ def test_recorder_publishes_when_all_progress_topics_are_in(ros_context, spin_un
         for sample in range(30):
             fast.publish(photocurrents(sample))
         assert not spin_until(executor, lambda: progress, 0.3)  # /b has nothing yet
+        assert not logged  # /a has not gone on since the stall began
+        fast.publish(photocurrents(30))
+        assert spin_until(executor, lambda: logged, 10.0)
+        assert logged[0].startswith('1 of 2 progress topics have recorded nothing new'), logged
+        assert logged[0].endswith('the others went on: /bag_progress/b'), logged
         slow.publish(photocurrents(12))
         want = _stamp_of(photocurrents(12))  # older than /a's 29
         assert spin_until(executor, lambda: progress and progress[-1] == want, 10.0), progress

@@ -1,0 +1,52 @@
+<?xml version="1.0" encoding="UTF-8"?>
+<!--
+  The project's Fast DDS participant profile: discovery and data stay on this
+  machine (as ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST does), and the shared-memory
+  transport is sized for a 16x16 mesh's graph on a loaded machine.
+  Use it with ROS_AUTOMATIC_DISCOVERY_RANGE=SYSTEM_DEFAULT: with LOCALHOST the
+  rmw adds its own default shared-memory transport beside this one.
+  scripts/env.sh and the test conftest set both; see README "Middleware".
+-->
+<dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
+  <profiles>
+    <transport_descriptors>
+      <transport_descriptor>
+        <transport_id>photonic_shm</transport_id>
+        <type>SHM</type>
+        <!-- Default 512 KB: one sample of a 16x16 graph is ~1000 messages in flight. -->
+        <segment_size>4194304</segment_size>
+        <!-- Default 512 messages: a lagging reader's port overflowed and the dropped
+             messages waited for reliable repair (0.7 instead of ~3 samples/s). -->
+        <port_queue_capacity>8192</port_queue_capacity>
+        <!-- Default 1 s: a listener starved for longer on 2 cores had its port
+             declared dead and replaced, and its process received nothing any more. -->
+        <healthy_check_timeout_ms>15000</healthy_check_timeout_ms>
+      </transport_descriptor>
+      <transport_descriptor>
+        <transport_id>photonic_udp_localhost</transport_id>
+        <type>UDPv4</type>
+        <interfaceWhiteList><address>127.0.0.1</address></interfaceWhiteList>
+        <!-- As the rmw's LOCALHOST range: participants discovered per host. -->
+        <maxInitialPeersRange>32</maxInitialPeersRange>
+      </transport_descriptor>
+    </transport_descriptors>
+    <participant profile_name="photonic_localhost" is_default_profile="true">
+      <rtps>
+        <userTransports>
+          <transport_id>photonic_shm</transport_id>
+          <transport_id>photonic_udp_localhost</transport_id>
+        </userTransports>
+        <useBuiltinTransports>false</useBuiltinTransports>
+        <builtin>
+          <!-- A unicast locator, so that no multicast one is created. -->
+          <metatrafficUnicastLocatorList>
+            <locator><udpv4><address>127.0.0.1</address></udpv4></locator>
+          </metatrafficUnicastLocatorList>
+          <initialPeersList>
+            <locator><udpv4><address>127.0.0.1</address></udpv4></locator>
+          </initialPeersList>
+        </builtin>
+      </rtps>
+    </participant>
+  </profiles>
+</dds>
