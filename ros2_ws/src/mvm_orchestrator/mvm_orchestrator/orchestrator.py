@@ -209,18 +209,22 @@ class Orchestrator(Node):
         """Future of ``inner``'s result, or TimeoutError after ``timeout_s`` (wall clock)."""
         outer = Future(executor=self._executor)
         timers: list[Any] = []
+        # The timer and inner's callback run on the executor's threads: without the
+        # lock both could finish outer, and the second exception would never be read.
+        lock = threading.Lock()
 
         def finish(result: Any = None, error: BaseException | None = None) -> None:
-            if outer.done():
-                return
-            for timer in timers:
-                timer.cancel()
-                self.destroy_timer(timer)
-            timers.clear()
-            if error is not None:
-                outer.set_exception(error)
-            else:
-                outer.set_result(result)
+            with lock:
+                if outer.done():
+                    return
+                for timer in timers:
+                    timer.cancel()
+                    self.destroy_timer(timer)
+                timers.clear()
+                if error is not None:
+                    outer.set_exception(error)
+                else:
+                    outer.set_result(result)
 
         def on_inner(done: Future) -> None:
             if done.cancelled():

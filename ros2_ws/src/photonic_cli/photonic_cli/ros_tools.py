@@ -101,29 +101,27 @@ class _Session:
         """
         Wait for discovery and return the last ``snapshot()``.
 
-        Returns once another node has been seen and the snapshot has not
+        Returns once a node other than the hidden ones (this tool's and other
+        tools') has been seen and neither the nodes nor the snapshot have
         changed for 0.5 s since, or after ``spin_time`` (``ros2 ... --no-daemon
         --spin-time`` spins for a fixed time instead).
         """
+        def state() -> tuple[Any, list[tuple[str, str]]]:
+            return snapshot(), sorted(self.node.get_node_names_and_namespaces())
+
         start = time.monotonic()
-        last, changed, others = snapshot(), start, False
+        last, changed = state(), start
         while not self.stop.stop:
             now = time.monotonic()
-            if now - start >= spin_time or (others and now - changed >= 0.5):
+            if now - start >= spin_time or (_shown_nodes(last[1]) and now - changed >= 0.5):
                 break
             self.executor.spin_once(timeout_sec=0.05)
-            current = snapshot()
-            if not others and self._other_nodes():
-                others, changed = True, time.monotonic()
+            current = state()
             if current != last:
                 last, changed = current, time.monotonic()
         if self.stop.stop:
             raise _Interrupted()
-        return last
-
-    def _other_nodes(self) -> bool:
-        own = (self.node.get_name(), self.node.get_namespace())
-        return any(node != own for node in self.node.get_node_names_and_namespaces())
+        return last[0]
 
     def call(self, service_type: Any, name: str, request: Any, timeout_s: float,
              missing: Callable[[], str] | None = None) -> Any:
@@ -139,6 +137,11 @@ class _Session:
             return future.result()
         finally:
             self.node.destroy_client(client)
+
+
+def _shown_nodes(nodes: list[tuple[str, str]]) -> list[tuple[str, str]]:
+    """Return the nodes that are not hidden (a hidden name starts with ``_``)."""
+    return [(name, ns) for name, ns in nodes if not name.startswith('_')]
 
 
 def _full_name(name: str, service: bool = False) -> str:
