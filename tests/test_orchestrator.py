@@ -3,10 +3,14 @@
 One paper-chip graph (``photonic up`` of paper_mvm.yaml, chip + hosted
 controllers + orchestrator as processes) serves the tests of this module in
 order: a product before programming, bad goals, the paper gate, the nine
-products of the paper's Fig. 8, bad products, preemption, cancel.
+products of the paper's Fig. 8, bad products, preemption, cancel, and
+controllers that stop answering.
 """
 
 import math
+import os
+import re
+import signal
 import time
 from types import SimpleNamespace
 
@@ -256,3 +260,24 @@ def test_cancel_holds_every_loop(graph):
                       'more samples')
     assert {s: client.states[s].heater_power_w for s in SECTIONS} == powers
     assert 'nothing is programmed' in client.multiply(generator_vector(0.5, 1)).message
+
+
+def test_controllers_that_stop_answering_fail_the_goal_not_the_orchestrator(graph):
+    """Service calls that time out in concurrent tasks abort the goal; the graph goes on."""
+    client = graph.client
+    client.spin_until(client.action.server_is_ready, 60, 'the program action')
+    match = re.search(r'started controllers \(pid (\d+)\)', graph.log.read_text())
+    assert match, graph.log.read_text()[-2000:]
+    controllers = int(match.group(1))
+    client.set_parameter('service_timeout_s', 3.0)
+    os.kill(controllers, signal.SIGSTOP)
+    try:
+        status, result, _ = client.program(PAPER_GATE)
+    finally:
+        os.kill(controllers, signal.SIGCONT)
+        client.set_parameter('service_timeout_s', 10.0)
+    assert status == GoalStatus.STATUS_ABORTED, result.message
+    assert re.search(r'(gen_r0_psi|mzi_c0_r0_\w+).*within 3 s', result.message), result.message
+    assert graph.process.poll() is None, graph.log.read_text()[-3000:]
+    status, result, _ = client.program(PAPER_GATE)
+    assert status == GoalStatus.STATUS_SUCCEEDED, result.message

@@ -282,14 +282,33 @@ class Orchestrator(Node):
             except TimeoutError:
                 client.remove_pending_request(future)
                 self.get_logger().warning(f'{what}: no answer yet, sending it again')
-        return await self._deadline_future(client.call_async(request), timeout / attempts,
-                                           what)
+        try:
+            return await self._deadline_future(client.call_async(request), timeout / attempts,
+                                               what)
+        except TimeoutError:
+            tries = f' ({attempts} tries)' if attempts > 1 else ''
+            raise TimeoutError(f'{what}: no answer within {timeout:g} s{tries}') from None
 
     async def _gather(self, calls: list[Coroutine[Any, Any, Any]]) -> list[Any]:
-        """Run the calls as concurrent executor tasks; their results in order."""
+        """Run the calls as concurrent executor tasks; their results in order.
+
+        Every call runs to its end, then the first error is raised. A task
+        that ends in an exception would be raised by the executor's spin
+        (and end the process), so each task returns its error instead.
+        """
         assert self._executor is not None
-        tasks = [self._executor.create_task(call) for call in calls]
-        return [await task for task in tasks]
+
+        async def outcome(call: Coroutine[Any, Any, Any]) -> tuple[bool, Any]:
+            try:
+                return True, await call
+            except Exception as error:
+                return False, error
+        tasks = [self._executor.create_task(outcome(call)) for call in calls]
+        outcomes = [await task for task in tasks]
+        for ok, value in outcomes:
+            if not ok:
+                raise value
+        return [value for _, value in outcomes]
 
     def _check_goal(self, goal: Any) -> None:
         if goal is None:

@@ -30,6 +30,16 @@
         <maxInitialPeersRange>32</maxInitialPeersRange>
       </transport_descriptor>
     </transport_descriptors>
+    <!-- A service's response writer (rmw_fastrtps looks up the profile "service"):
+         it waits up to max_blocking_time (default 100 ms) for the client's response
+         reader to match, then drops the response, and the client waits in vain. -->
+    <publisher profile_name="service">
+      <qos>
+        <reliability>
+          <max_blocking_time><sec>2</sec><nanosec>0</nanosec></max_blocking_time>
+        </reliability>
+      </qos>
+    </publisher>
     <participant profile_name="photonic_localhost" is_default_profile="true">
       <rtps>
         <userTransports>
