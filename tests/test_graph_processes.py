@@ -7,6 +7,7 @@ import subprocess
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 from rclpy.node import Node
 
@@ -121,8 +122,12 @@ def test_4x4_mesh_locks_hosted_and_as_processes_to_the_same_commands(
         assert len(common) >= 20 and common[0] <= 40, (
             f'{section_id}: only {len(common)} samples in both runs; '
             f'hosted {_span(hosted[section_id])}, processes {_span(separate[section_id])}')
-        assert [hosted[section_id][k] for k in common] == \
-            [separate[section_id][k] for k in common], section_id
+        # Equal but for the last bits: two runs of the same graph once differed in
+        # the last bit (3.9389333805085744 against 3.938933380508574, cause not
+        # found; numpy may pick SIMD or scalar loops by memory alignment).
+        np.testing.assert_allclose([hosted[section_id][k] for k in common],
+                                   [separate[section_id][k] for k in common],
+                                   rtol=1e-12, atol=0, err_msg=section_id)
 
 
 def _span(samples):
