@@ -102,17 +102,28 @@ def graph(tmp_path_factory):
         stop(process, 30.0)
 
 
+def listing_with(expected: set[str], command: list[str], first: Result | None = None,
+                 timeout_s: float = 30.0) -> Result:
+    """Run a list command until its lines include ``expected`` (or the deadline); the last.
+
+    Discovery has no end marker: a list can miss a participant that is
+    still being discovered, so the command is asked again.
+    """
+    deadline = time.monotonic() + timeout_s
+    result = first or tool(*command)
+    while True:
+        assert result.code == 0, result
+        if expected <= set(result.out.splitlines()) or time.monotonic() > deadline:
+            return result
+        result = tool(*command)
+
+
 def test_topic_list_shows_the_graph_topics_with_types(graph):
     expected = {'/chip/gen_r0/photocurrents [photonic_interfaces/msg/Photocurrents]',
                 '/chip/mzi_c0_r0/photocurrents [photonic_interfaces/msg/Photocurrents]',
                 '/mesh/gen_r0_psi/config [photonic_interfaces/msg/SectionConfig]',
                 '/chip/receivers [photonic_interfaces/msg/ReceiverReadings]'}
-    deadline = time.monotonic() + 30.0
-    while True:  # discovery has no end marker: ask again until the topics are seen
-        result = tool('topic', 'list', '-t')
-        assert result.code == 0, result
-        if expected <= set(result.out.splitlines()) or time.monotonic() > deadline:
-            break
+    result = listing_with(expected, ['topic', 'list', '-t'])
     assert expected <= set(result.out.splitlines()), result.out
     assert not any(line.startswith('/_photonic_cli') for line in result.out.splitlines())
 
@@ -163,7 +174,9 @@ def test_service_call_sets_the_target_and_shows_a_refusal(graph):
     assert refused.code == 0, refused  # the call worked; the controller said no
     response = yaml.safe_load(refused.out)
     assert response['success'] is False and 'target_pr out of range' in response['message']
-    assert f'{service} [{srv}]' in listed.out.splitlines(), listed
+    expected = {f'{service} [{srv}]'}
+    listed = listing_with(expected, ['service', 'list', '-t'], first=listed)
+    assert expected <= set(listed.out.splitlines()), listed
 
 
 def test_param_list_get_set_and_a_refused_read_only_set(graph):
