@@ -113,7 +113,7 @@ class _Session:
         last, changed = state(), start
         while not self.stop.stop:
             now = time.monotonic()
-            if now - start >= spin_time or (_any_shown(last[1]) and now - changed >= 0.5):
+            if now - start >= spin_time or (_shown_nodes(last[1]) and now - changed >= 0.5):
                 break
             self.executor.spin_once(timeout_sec=0.05)
             current = state()
@@ -139,9 +139,9 @@ class _Session:
             self.node.destroy_client(client)
 
 
-def _any_shown(nodes: list[tuple[str, str]]) -> bool:
-    """Tell whether any of the nodes is not hidden (a hidden name starts with ``_``)."""
-    return any(not name.startswith('_') for name, _ in nodes)
+def _shown_nodes(nodes: list[tuple[str, str]]) -> list[tuple[str, str]]:
+    """Return the nodes that are not hidden (a hidden name starts with ``_``)."""
+    return [(name, ns) for name, ns in nodes if not name.startswith('_')]
 
 
 def _full_name(name: str, service: bool = False) -> str:

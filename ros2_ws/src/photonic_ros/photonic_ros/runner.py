@@ -12,16 +12,12 @@ destroyed and the context shuts down in order.
 from __future__ import annotations
 
 import signal
-import time
 from typing import Any, Callable, Sequence
 
 import rclpy
-from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
-
-ACK_WAIT_S = 5.0
 
 
 class StopFlag:
@@ -67,26 +63,10 @@ def spin_until_stopped(executor: Any, context: rclpy.context.Context | None = No
             break
 
 
-def wait_for_acks(nodes: Sequence[Node], limit_s: float = ACK_WAIT_S) -> bool:
-    """Wait, ``limit_s`` in all, until every reliable subscriber has what the nodes published.
-
-    Samples still in flight when a publisher's process ends are lost to a
-    subscriber that lags (the recorder at 16 x 16): a node waits for them
-    before it is destroyed. Returns whether everything was acknowledged.
-    """
-    deadline = time.monotonic() + limit_s
-    for node in nodes:
-        for publisher in node.publishers:
-            left = deadline - time.monotonic()
-            if left <= 0 or not publisher.wait_for_all_acked(Duration(seconds=left)):
-                return False
-    return True
-
-
 def spin_nodes(nodes: Sequence[Node], executor_kind: str = 'events',
                context: rclpy.context.Context | None = None, timeout_sec: float = 0.1,
                stop: StopFlag | None = None) -> None:
-    """Spin ``nodes`` until shutdown or ``stop``; then wait for acks and destroy them."""
+    """Spin ``nodes`` on one executor until shutdown or ``stop``; destroys them afterwards."""
     executor = make_executor(executor_kind, context)
     for node in nodes:
         executor.add_node(node)
@@ -94,9 +74,6 @@ def spin_nodes(nodes: Sequence[Node], executor_kind: str = 'events',
         spin_until_stopped(executor, context, timeout_sec, stop)
     finally:
         executor.shutdown()
-        if nodes and rclpy.ok(context=context) and not wait_for_acks(nodes):
-            nodes[0].get_logger().warning(
-                f'not every subscriber acknowledged what was published within {ACK_WAIT_S:g} s')
         for node in nodes:
             node.destroy_node()
 
