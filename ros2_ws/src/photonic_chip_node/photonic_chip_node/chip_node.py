@@ -409,9 +409,13 @@ class ChipNode(Node):
             volts[index] = value
         return volts
 
+    def _sample_time_ns(self, sample: int) -> int:
+        """Chip time of a lockstep sample (ns), as its messages are stamped."""
+        return round(sample * 1e9 / self._sample_rate_hz)
+
     def _stamp(self, sample: int) -> Time:
         if self._lockstep:
-            return _time_message(round(sample * 1e9 / self._sample_rate_hz))
+            return _time_message(self._sample_time_ns(sample))
         return self._wall.now().to_msg()
 
     def _unless_shut_down(self, publish: Callable[[], None]) -> None:
@@ -484,7 +488,7 @@ class ChipNode(Node):
     def _recorder_caught_up(self) -> bool:
         held_back = self._sample - self._recorder_window
         return (not self._recorder_window or held_back < 0
-                or self._recorded_ns >= round(held_back * 1e9 / self._sample_rate_hz))
+                or self._recorded_ns >= self._sample_time_ns(held_back))
 
     def _on_recorded(self, message: ClockMessage) -> None:
         self._recorded_ns = max(self._recorded_ns,
