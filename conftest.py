@@ -15,6 +15,9 @@ at import time happens before any test imports rclpy:
   as ``scripts/env.sh`` sets them), and settings of the caller's shell that
   would leak in are dropped;
 * ROS log files go to the run's temporary folder, not ``~/.ros/log``;
+* a process of the run's ROS domain still alive at the end of the session
+  (an orphan of some test) fails the run: it is named, with the test that
+  started it, and killed;
 * Fast DDS shared-memory files in ``/dev/shm`` that this run created and whose
   owning processes are gone are removed at the end of the session; the
   ``fastdds_shm_cleanup`` fixture does the same around a single test (use it
@@ -30,6 +33,7 @@ import fcntl
 import os
 from pathlib import Path
 import re
+import signal
 import socket
 import sys
 import time
@@ -130,6 +134,59 @@ def _shm_snapshot() -> set[str]:
     return {name for files in fastdds_shm_groups().values() for name in files}
 
 
+# --- processes left behind -------------------------------------------------------
+
+_ORPHAN_GRACE_S = 10.0
+
+
+def _ancestors() -> set[int]:
+    pids, pid = set(), os.getpid()
+    while pid > 1:
+        pids.add(pid)
+        try:
+            pid = int(Path(f'/proc/{pid}/stat').read_text().rsplit(')', 1)[1].split()[1])
+        except (OSError, IndexError, ValueError):
+            break
+    return pids
+
+
+def processes_in_domain(domain_id: int) -> dict[int, str]:
+    """Live processes, other than pytest and its ancestors, with ``ROS_DOMAIN_ID=domain_id``.
+
+    Maps each pid to its command line and the test it was started in.
+    """
+    wanted = f'ROS_DOMAIN_ID={domain_id}'.encode()
+    skip = _ancestors()
+    found = {}
+    for entry in Path('/proc').iterdir():
+        if not entry.name.isdigit() or int(entry.name) in skip:
+            continue
+        try:
+            environ = (entry / 'environ').read_bytes().split(b'\0')
+            command = (entry / 'cmdline').read_bytes().replace(b'\0', b' ')
+        except OSError:
+            continue
+        if wanted in environ:
+            test = next((v.split(b'=', 1)[1].decode(errors='replace') for v in environ
+                         if v.startswith(b'PYTEST_CURRENT_TEST=')), 'no test')
+            text = command.decode('utf-8', 'replace').strip()[:200]
+            found[int(entry.name)] = f'{text} (from {test})'
+    return found
+
+
+def end_orphans(domain_id: int, grace_s: float = _ORPHAN_GRACE_S) -> dict[int, str]:
+    """Wait ``grace_s`` for the domain's processes to end, SIGKILL the rest; returns them."""
+    deadline = time.monotonic() + grace_s
+    while (left := processes_in_domain(domain_id)) and time.monotonic() < deadline:
+        time.sleep(0.2)  # polling other processes' exit, with a deadline
+    for pid in left:
+        try:
+            os.kill(pid, signal.SIGKILL)
+        except OSError:
+            pass
+    return left
+
+
 # --- ROS domain of this run ------------------------------------------------------
 
 def _domain_busy_on_shm(domain_id: int) -> bool:
@@ -201,13 +258,24 @@ def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
 
 
 def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
-    """Remove the Fast DDS shm files this run left behind."""
+    """Fail the run on processes it left behind; remove the Fast DDS shm files it left."""
+    reporter = session.config.pluginmanager.get_plugin('terminalreporter')
+
+    def write(line: str, **markup: bool) -> None:
+        if reporter is not None:
+            reporter.write_line(line, **markup)
+        else:
+            print(line)
+    orphans = end_orphans(ROS_DOMAIN_ID)
+    if orphans:
+        write(f'FAILED: {len(orphans)} processes of ROS domain {ROS_DOMAIN_ID} outlived '
+              'their tests (killed now):', red=True)
+        for pid, what in sorted(orphans.items()):
+            write(f'  pid {pid}: {what}')
+        session.exitstatus = pytest.ExitCode.TESTS_FAILED
     removed = remove_orphaned_fastdds_shm(_SHM_BEFORE_SESSION)
     if removed:
-        reporter = session.config.pluginmanager.get_plugin('terminalreporter')
-        if reporter is not None:
-            reporter.write_line(
-                f'removed {len(removed)} orphaned Fast DDS shm files from {SHM_DIR}')
+        write(f'removed {len(removed)} orphaned Fast DDS shm files from {SHM_DIR}')
 
 
 @pytest.fixture(scope='session', autouse=True)
@@ -229,6 +297,12 @@ def fastdds_shm_tools() -> SimpleNamespace:
     return SimpleNamespace(snapshot=_shm_snapshot, groups=fastdds_shm_groups,
                            remove_orphans=remove_orphaned_fastdds_shm, shm_dir=SHM_DIR,
                            in_use=_group_in_use)
+
+
+@pytest.fixture
+def orphan_tools() -> SimpleNamespace:
+    """Give tests the session-end check's helpers: ``in_domain``, ``end``."""
+    return SimpleNamespace(in_domain=processes_in_domain, end=end_orphans)
 
 
 @pytest.fixture

@@ -5,6 +5,7 @@ the same /orchestrator names.
 """
 
 import json
+import re
 import subprocess
 
 import pytest
@@ -15,17 +16,17 @@ pytestmark = pytest.mark.ros
 
 
 def run_mvm(name, tmp_path):
-    """Run ``photonic mvm`` on config/<name>.yaml; returns its stdout and JSON report."""
+    """Run ``photonic mvm`` on config/<name>.yaml; return its stdout + stderr and report."""
     report = tmp_path / 'report.json'
     done = subprocess.run([photonic(), 'mvm', str(mvm_config(name, tmp_path)),
                            '--report', str(report)], capture_output=True, text=True,
                           timeout=300)
     assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
-    return done.stdout, json.loads(report.read_text())
+    return done.stdout + done.stderr, json.loads(report.read_text())
 
 
 def test_photonic_mvm_on_a_4x4_mesh(tmp_path):
-    stdout, results = run_mvm('mesh4_mvm', tmp_path)
+    output, results = run_mvm('mesh4_mvm', tmp_path)
     assert results['program']['estimated_fidelity_free_output_phases'] > 0.99
     assert 'then the output screen (3 loops)' in results['program']['message']
     # Ground truth (the report's evaluation only): the screen sets the output
@@ -38,7 +39,7 @@ def test_photonic_mvm_on_a_4x4_mesh(tmp_path):
     assert len(results['products']) == 8
     assert results['summary']['power_rmse'] < 0.05
     assert results['summary']['phase_bits'] > 5.0
-    assert 'power:' in stdout and 'bits' in stdout
+    assert 'power:' in output and 'bits' in output
 
 
 LOCKSTEP_TOPICS = ('/chip/gen_r0/photocurrents', '/chip/mzi_c0_r0/photocurrents',
@@ -48,7 +49,7 @@ LOCKSTEP_TOPICS = ('/chip/gen_r0/photocurrents', '/chip/mzi_c0_r0/photocurrents'
 
 def test_photonic_mvm_paper_records_a_bag_both_readers_accept(tmp_path):
     from rosbags.highlevel import AnyReader
-    _, results = run_mvm('paper_mvm', tmp_path)
+    output, results = run_mvm('paper_mvm', tmp_path)
     summary = results['summary']
     assert summary['products'] == 9 and summary['power_bits'] > 6.5
     (bag,) = list((tmp_path / 'bags').iterdir())
@@ -66,8 +67,10 @@ def test_photonic_mvm_paper_records_a_bag_both_readers_accept(tmp_path):
         assert values and min(values) == 0, (topic, min(values))
         assert sorted(values) == list(range(max(values) + 1)), (
             f'{topic}: {max(values) + 1 - len(set(values))} samples missing')
-    last = max(max(v) for v in samples.values())
-    assert all(max(v) >= last - 1 for v in samples.values())
+    # The end too: photonic up stops the chip first, and the chip stays until
+    # the recorder holds its last sample, the controllers' answers included.
+    (last,) = re.findall(r'stopping: the last sample published is (\d+)', output)
+    assert {max(v) for v in samples.values()} == {int(last)}
 
 
 def _read_both(bag):

@@ -99,7 +99,7 @@ def graph(tmp_path_factory):
         assert ready.code == 0 and ready.out.strip() == 'active [3]', ready
         yield process
     finally:
-        stop(process, 30.0)
+        stop(process)
 
 
 def listing_with(expected: set[str], command: list[str], first: Result | None = None,

@@ -366,6 +366,29 @@ def test_shm_files_of_killed_process_are_removed(fastdds_shm_tools):
     assert not (removed & before), 'removed files that existed before the test'
 
 
+def test_session_end_finds_the_processes_of_the_domain_and_kills_the_left_ones(orphan_tools):
+    """What fails a run whose tests left a process behind (root conftest.py)."""
+    domain = '230'  # a domain no test uses: the check only reads the environment
+    env = {**os.environ, 'ROS_DOMAIN_ID': domain}
+    code = 'import sys, time; time.sleep(float(sys.argv[1]))'
+    lingering = subprocess.Popen([sys.executable, '-c', code, '600'], env=env)
+    ending = subprocess.Popen([sys.executable, '-c', code, '0.5'], env=env)
+    try:
+        found = orphan_tools.in_domain(int(domain))
+        assert {lingering.pid, ending.pid} <= set(found)
+        assert f'(from {os.environ["PYTEST_CURRENT_TEST"]})' in found[lingering.pid]
+        assert os.getpid() not in found and not orphan_tools.in_domain(229)
+        ending.wait(10)  # reaped: a zombie's environment is empty, so it is not found
+        left = orphan_tools.end(int(domain), grace_s=1.0)
+        assert set(left) == {lingering.pid}
+        assert lingering.wait(10) == -signal.SIGKILL
+    finally:
+        for process in (lingering, ending):
+            if process.poll() is None:
+                process.kill()
+                process.wait(10)
+
+
 # --- entry points ----------------------------------------------------------------
 
 def test_ci_runs_make_test():

@@ -26,6 +26,9 @@ from photonic_ros.runner import make_executor, spin_until_stopped, StopFlag
 from .orchestrator import Orchestrator
 
 SPIN_STEP_S = 0.1
+RECORDER_CLOSE_S = 25.0
+# The shutdown watchdog (runner.StopFlag) leaves room for the recorder's close.
+SHUTDOWN_LIMIT_S = RECORDER_CLOSE_S + 15.0
 
 
 def spin_orchestrator(node: Orchestrator, stop: StopFlag) -> None:
@@ -71,13 +74,10 @@ class RecorderProcess:
         directory.mkdir(parents=True, exist_ok=True)
         self.path = directory / bag_name(node, str(node.get_parameter('run_name').value))
         structure = node.structure
-        first = [names.photocurrents(g) for g in structure.detector_groups() if g != 'receivers']
-        first += [names.RECEIVERS] if structure.receiver_ids else []
-        lockstep = list(first)  # every sample: what the chip's recorder_window waits on
-        for section_id in structure.all_section_ids:
-            first += [names.heater_command(section_id), names.section_state(section_id),
-                      names.section_config(section_id)]
-            lockstep.append(names.heater_command(section_id))
+        lockstep = names.lockstep_topics(structure)  # what the chip's recorder_window waits on
+        first = lockstep + [topic for section_id in structure.all_section_ids
+                            for topic in (names.section_state(section_id),
+                                          names.section_config(section_id))]
         # The ground truth last: the chip's wait_for_observers starts on it.
         self.process = subprocess.Popen(
             [sys.executable, '-m', 'photonic_ros.recorder', str(self.path),
@@ -104,7 +104,7 @@ class RecorderProcess:
                            f'in {self.path} (photonic bag reindex makes it whole); stopping')
         self._stop.stop = True
 
-    def close(self, timeout_s: float = 35.0) -> None:
+    def close(self, timeout_s: float = RECORDER_CLOSE_S) -> None:
         """Ask the recorder to drain and close its bag (SIGINT), wait, then kill it."""
         for sig, wait_s in ((signal.SIGINT, timeout_s), (signal.SIGKILL, 5.0)):
             if self.process.poll() is not None:
@@ -118,7 +118,7 @@ class RecorderProcess:
 
 def main(args: list[str] | None = None) -> None:
     """Run the orchestrator until Ctrl-C or SIGTERM."""
-    stop = StopFlag()
+    stop = StopFlag(SHUTDOWN_LIMIT_S)
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     stop.install()
     recorder = None

@@ -31,6 +31,10 @@ chip also waits, without a time limit, until ``/chip/recorded`` reaches
 falling behind until the writers' histories drop what it has not received.
 Readings of sample ``k`` are the result of the step that applied the answers
 to sample ``k - 1`` (sample 0: ``initial_voltage_v`` on every heater).
+On Ctrl-C or SIGTERM a lockstep chip stops stepping and, while a recorder
+publishes ``/chip/recorded``, stays up (runner.FINISH_LIMIT_S at most) until
+the recorder holds every lockstep topic up to the last sample: its last
+readings, and the answers to them, are not lost with the process.
 
 Real-time mode (``clock_mode: realtime``): a steady-clock timer at
 ``sample_rate_hz`` applies the latest commands, steps and publishes, stamped
@@ -62,6 +66,7 @@ from rclpy.exceptions import ParameterException
 from rclpy.logging import get_logger
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.time import Time as RclpyTime
 from rosgraph_msgs.msg import Clock as ClockMessage
 from std_srvs.srv import SetBool
 
@@ -131,10 +136,6 @@ def _list_ids(ids: Sequence[str]) -> str:
         return ', '.join(ids)
     shown = ', '.join(ids[:_MAX_LISTED_IDS // 2])
     return f'{shown}, ... ({len(ids)} in all)'
-
-
-def _time_message(nanoseconds: int) -> Time:
-    return Time(sec=nanoseconds // 10 ** 9, nanosec=nanoseconds % 10 ** 9)
 
 
 def section_groups(structure: ChipStructure) -> dict[str, tuple[str, ...]]:
@@ -218,6 +219,7 @@ class ChipNode(Node):
         self._advance_pending = False
         self._started = False
         self._finished = False
+        self._stopping = False
         self.samples_stepped = 0
         self.lockstep_timeouts = 0
         self.rejected_commands = 0
@@ -232,9 +234,10 @@ class ChipNode(Node):
                 HeaterCommand, names.heater_command(section_id),
                 partial(self._on_heater_command, section_id), qos.LOCKSTEP)
             for section_id in self._section_heater}
-        if self._recorder_window:
-            self.create_subscription(ClockMessage, names.RECORDED, self._on_recorded,
-                                     qos.NEWEST)
+        self._recorded_subscription = None
+        if self._lockstep:
+            self._recorded_subscription = self.create_subscription(
+                ClockMessage, names.RECORDED, self._on_recorded, qos.NEWEST)
         self.create_service(SetInputVector, names.SET_INPUT_VECTOR, self._on_set_input_vector)
         self.create_service(InjectDisturbance, names.INJECT_DISTURBANCE,
                             self._on_inject_disturbance)
@@ -368,7 +371,7 @@ class ChipNode(Node):
             if group == 'receivers':
                 continue
             publisher = self.create_publisher(Photocurrents, names.photocurrents(group),
-                                              qos.LOCKSTEP)
+                                              qos.LOCKSTEP_PUB)
             # One message per group, refilled every sample (publish copies it).
             message = Photocurrents(detector_ids=[ids[i] for i in indices])
             self._group_publishers.append(
@@ -381,13 +384,14 @@ class ChipNode(Node):
         self._receiver_indices = [np.array([receivers[r][d] for r in receivers], dtype=np.int64)
                                   for d in RECEIVER_DIODES]
         self._receiver_publisher = self.create_publisher(ReceiverReadings, names.RECEIVERS,
-                                                         qos.LOCKSTEP)
+                                                         qos.LOCKSTEP_PUB)
         self._truth_publisher = self.create_publisher(GroundTruth, names.GROUND_TRUTH,
-                                                      qos.TELEMETRY)
-        self._clock_publisher = (self.create_publisher(ClockMessage, names.CLOCK, qos.LOCKSTEP)
+                                                      qos.TELEMETRY_PUB)
+        self._clock_publisher = (self.create_publisher(ClockMessage, names.CLOCK,
+                                                       qos.LOCKSTEP_PUB)
                                  if self._value('clock_mode') == 'lockstep' else None)
         self._diagnostics_publisher = self.create_publisher(DiagnosticArray, names.DIAGNOSTICS,
-                                                            qos.TELEMETRY)
+                                                            qos.TELEMETRY_PUB)
         self._group_publisher_of = {g: p for g, _, _, p in self._group_publishers}
         self._group_publisher_of['receivers'] = self._receiver_publisher
 
@@ -401,7 +405,7 @@ class ChipNode(Node):
         return self._max_samples > 0 and self._sample + 1 >= self._max_samples
 
     def _running(self) -> bool:
-        return self._started and not self._finished
+        return self._started and not self._finished and not self._stopping
 
     def _applied_voltages(self) -> np.ndarray:
         volts = self._voltages.copy()
@@ -415,7 +419,7 @@ class ChipNode(Node):
 
     def _stamp(self, sample: int) -> Time:
         if self._lockstep:
-            return _time_message(self._sample_time_ns(sample))
+            return RclpyTime(nanoseconds=self._sample_time_ns(sample)).to_msg()
         return self._wall.now().to_msg()
 
     def _unless_shut_down(self, publish: Callable[[], None]) -> None:
@@ -490,9 +494,29 @@ class ChipNode(Node):
         return (not self._recorder_window or held_back < 0
                 or self._recorded_ns >= self._sample_time_ns(held_back))
 
+    def _recorded_sample(self) -> int:
+        # The recorder reports a sample's stamp: round, not floor, against float error.
+        if self._recorded_ns < 0:
+            return -1
+        return round(self._recorded_ns * self._sample_rate_hz / 1e9)
+
+    def shutdown_pending(self) -> str | None:
+        """Stop stepping; until a recorder holds the last sample, say what it lacks (runner)."""
+        if not self._stopping:
+            self._stopping = True
+            for timer in (self._sample_timer, self._timeout_timer):
+                if timer is not None:
+                    timer.cancel()
+            self.get_logger().info(f'stopping: the last sample published is {self._sample}')
+        if (self._recorded_subscription is None or self._sample < 0
+                or self._recorded_subscription.get_publisher_count() == 0
+                or self._recorded_ns >= self._sample_time_ns(self._sample)):
+            return None
+        return (f'the recorder holds every lockstep topic up to sample '
+                f'{self._recorded_sample()}, not yet to the last sample {self._sample}')
+
     def _on_recorded(self, message: ClockMessage) -> None:
-        self._recorded_ns = max(self._recorded_ns,
-                                message.clock.sec * 1_000_000_000 + message.clock.nanosec)
+        self._recorded_ns = max(self._recorded_ns, RclpyTime.from_msg(message.clock).nanoseconds)
         self._request_advance_if_complete()
 
     def _request_advance_if_complete(self) -> None:
@@ -513,10 +537,10 @@ class ChipNode(Node):
             self._timeout_timer.cancel()
             return
         if not self._recorder_caught_up():
-            recorded = math.floor(self._recorded_ns * self._sample_rate_hz / 1e9)
             self.get_logger().warning(
                 f'sample {self._sample}: waiting for the recorder (it holds every lockstep '
-                f'topic up to sample {recorded}; recorder_window {self._recorder_window})',
+                f'topic up to sample {self._recorded_sample()}; recorder_window '
+                f'{self._recorder_window})',
                 throttle_duration_sec=_WARN_THROTTLE_S)
             return
         if self._waiting:

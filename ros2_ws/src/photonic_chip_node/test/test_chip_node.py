@@ -289,6 +289,42 @@ def test_recorder_window_holds_the_chip_until_the_recorder_reports_it_caught_up(
     assert chip.lockstep_timeouts == 0
 
 
+def test_a_stopping_chip_steps_no_more_and_waits_until_the_recorder_holds_its_last_sample(
+        graph):
+    """What runner.finish asks of the chip on Ctrl-C: shutdown_pending, until None."""
+    from builtin_interfaces.msg import Time
+    structure = make_structure('paper')
+    observer = graph.add(Observer(graph.context, structure))
+    graph.add(FakeController(graph.context, structure, PAPER_VOLTAGES))
+    recorder = graph.add(Node('fake_recorder', context=graph.context))
+    recorded = recorder.create_publisher(Clock, names.RECORDED, qos.NEWEST)
+    chip = graph.chip(chip='paper', lockstep_timeout_s=0.05, startup_timeout_s=10.0)
+    assert graph.until(lambda: observer.has_sample(5))
+    assert graph.until(lambda: chip.count_publishers(names.RECORDED) == 1)
+    pending = chip.shutdown_pending()
+    last = chip.samples_stepped - 1
+    assert pending == ('the recorder holds every lockstep topic up to sample -1, not yet to '
+                       f'the last sample {last}')
+    assert not graph.until(lambda: observer.latest() > last, timeout_s=0.5)
+    recorded.publish(Clock(clock=Time(nanosec=(last - 1) * 10 ** 6)))  # t_(last - 1), 1 kHz
+    assert graph.until(lambda: chip.shutdown_pending() != pending)
+    assert f'up to sample {last - 1},' in chip.shutdown_pending()
+    recorded.publish(Clock(clock=Time(nanosec=last * 10 ** 6)))
+    assert graph.until(lambda: chip.shutdown_pending() is None)
+    assert chip.samples_stepped == last + 1 and observer.latest() == last
+
+
+def test_a_stopping_chip_without_a_recorder_has_nothing_pending(graph):
+    structure = make_structure('paper')
+    observer = graph.add(Observer(graph.context, structure))
+    graph.add(FakeController(graph.context, structure, PAPER_VOLTAGES))
+    chip = graph.chip(chip='paper', lockstep_timeout_s=0.05, startup_timeout_s=10.0)
+    assert graph.until(lambda: observer.has_sample(2))
+    assert chip.shutdown_pending() is None
+    stepped = chip.samples_stepped
+    assert not graph.until(lambda: chip.samples_stepped > stepped, timeout_s=0.3)
+
+
 def _run_mesh(graph, seed, samples=6):
     structure = make_structure('mesh', 4)
     voltages = {s: 1.0 + 0.5 * i for i, s in enumerate(structure.all_section_ids)}

@@ -202,7 +202,8 @@ class Experiment:
         truth.listen(node, self.config.structure)
         try:
             action = ActionClient(node, ProgramMesh, '/orchestrator/program')
-            _spin_until(executor, action.server_is_ready, 30.0,
+            # The whole graph starts meanwhile: at 16x16 on 2 cores that took over 30 s.
+            _spin_until(executor, action.server_is_ready, self.timeout_s,
                         "waiting for the orchestrator's program action", self.stop)
             goal = ProgramMesh.Goal(n_modes=n, unitary_real=target.real.ravel().tolist(),
                                     unitary_imag=target.imag.ravel().tolist())

@@ -47,6 +47,18 @@ def graph_commands(config: GraphConfig, params_file: Path) -> list[tuple[str, li
     return commands
 
 
+def stop_stages(names: list[str]) -> list[list[str]]:
+    """Order the graph's stop so that nothing in flight to the recorder is lost.
+
+    The chip first: it stops stepping and stays until the recorder holds its
+    last sample. Then the controllers, now idle; then the orchestrator and its
+    recorder; the discovery server (not named here) last.
+    """
+    controllers = [n for n in names if n not in ('chip', 'orchestrator', 'discovery_server')]
+    return [stage for stage in (['chip'], controllers, ['orchestrator'])
+            if set(stage) & set(names)]
+
+
 def _stop_on_signals() -> dict[str, bool]:
     flag = {'stop': False}
 
@@ -142,7 +154,7 @@ def up(args: argparse.Namespace) -> int:
             experiment.thread.join(timeout=10.0)
         if monitor is not None:
             monitor.close()
-        results = supervisor.stop()
+        results = supervisor.stop(stop_stages([c.name for c in supervisor.children]))
         for path in workdir.iterdir():
             path.unlink()
         workdir.rmdir()

@@ -76,24 +76,35 @@ class Supervisor:
         """Children that exited (any exit is a failure while the graph should run)."""
         return [c for c in self.children if c.process.poll() is not None]
 
-    def stop(self, timeout_s: float = 20.0) -> dict[str, int]:
-        """SIGINT every child, then SIGTERM, then SIGKILL after ``timeout_s`` each."""
-        for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
-            alive = [c for c in self.children if c.process.poll() is None]
+    def stop(self, stages: Sequence[Sequence[str]] = (), timeout_s: float = 45.0
+             ) -> dict[str, int]:
+        """Stop the children stage by stage (names; the rest last), each as ``_stop``."""
+        staged = [name for stage in stages for name in stage]
+        rest = [c for c in self.children if c.name not in staged]
+        for stage in stages:
+            self._stop([c for c in self.children if c.name in stage], timeout_s)
+        self._stop(rest, timeout_s)
+        return {c.name: c.process.returncode for c in self.children}
+
+    @staticmethod
+    def _stop(children: Sequence[Child], timeout_s: float) -> None:
+        """SIGINT, then SIGTERM and SIGKILL to whoever is left after ``timeout_s``, 5 s."""
+        for sig, wait_s in ((signal.SIGINT, timeout_s), (signal.SIGTERM, 5.0),
+                            (signal.SIGKILL, 5.0)):
+            alive = [c for c in children if c.process.poll() is None]
             if not alive:
-                break
+                return
             for child in alive:
                 try:
                     os.killpg(child.process.pid, sig)
                 except ProcessLookupError:
                     pass
-            deadline = time.monotonic() + timeout_s
+            deadline = time.monotonic() + wait_s
             for child in alive:
                 try:
                     child.process.wait(max(0.0, deadline - time.monotonic()))
                 except subprocess.TimeoutExpired:
                     pass
-        return {c.name: c.process.returncode for c in self.children}
 
 
 def free_port() -> int:

@@ -113,7 +113,7 @@ class _Session:
         last, changed = state(), start
         while not self.stop.stop:
             now = time.monotonic()
-            if now - start >= spin_time or (_shown_nodes(last[1]) and now - changed >= 0.5):
+            if now - start >= spin_time or (_any_shown(last[1]) and now - changed >= 0.5):
                 break
             self.executor.spin_once(timeout_sec=0.05)
             current = state()
@@ -139,9 +139,9 @@ class _Session:
             self.node.destroy_client(client)
 
 
-def _shown_nodes(nodes: list[tuple[str, str]]) -> list[tuple[str, str]]:
-    """Return the nodes that are not hidden (a hidden name starts with ``_``)."""
-    return [(name, ns) for name, ns in nodes if not name.startswith('_')]
+def _any_shown(nodes: list[tuple[str, str]]) -> bool:
+    """Tell whether a node is not hidden (a hidden name starts with ``_``)."""
+    return any(not name.startswith('_') for name, _ in nodes)
 
 
 def _full_name(name: str, service: bool = False) -> str:
@@ -261,8 +261,12 @@ def _canonical(type_name: str) -> str:
     return '/'.join([package, 'msg', rest[-1]])
 
 
-def _qos(session: _Session, topic: str, args: argparse.Namespace, depth: int) -> Any:
-    """Return a QoS matching the publishers (as ros2cli's choose_qos) unless --qos-* say."""
+def _qos(session: _Session, topic: str, args: argparse.Namespace, depth: int,
+         history: bool = True) -> Any:
+    """Return a QoS matching the publishers (as ros2cli's choose_qos) unless --qos-* say.
+
+    Without ``history``, volatile unless --qos-durability says: a rate counts new messages.
+    """
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
     publishers = session.node.get_publishers_info_by_topic(topic)
     reliable = bool(publishers) and all(
@@ -271,7 +275,8 @@ def _qos(session: _Session, topic: str, args: argparse.Namespace, depth: int) ->
         p.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for p in publishers)
     reliability = args.qos_reliability or ('reliable' if reliable or not publishers
                                            else 'best_effort')
-    durability = args.qos_durability or ('transient_local' if latched else 'volatile')
+    durability = args.qos_durability or ('transient_local' if latched and history
+                                         else 'volatile')
     return QoSProfile(depth=args.qos_depth or depth,
                       reliability=ReliabilityPolicy.RELIABLE if reliability == 'reliable'
                       else ReliabilityPolicy.BEST_EFFORT,
@@ -284,7 +289,7 @@ def _add_qos(parser: argparse.ArgumentParser) -> None:
                         help="default: the publishers' (reliable if all are)")
     parser.add_argument('--qos-durability', choices=('transient_local', 'volatile'),
                         help="default: the publishers' (transient_local if all are: latched "
-                             'topics)')
+                             'topics); volatile for hz')
     parser.add_argument('--qos-depth', type=int, help='queue depth')
 
 
@@ -362,7 +367,8 @@ def topic_hz(args: argparse.Namespace) -> int:
         message_class = _topic_class(session, topic, args.message_type, deadline)
         rate = _Rate(max(1, args.window))
         session.node.create_subscription(message_class, topic, rate.tick,
-                                         _qos(session, topic, args, 100), raw=True)
+                                         _qos(session, topic, args, 100, history=False),
+                                         raw=True)
         if not session.wait(lambda: rate.count > 0, max(0.0, deadline - time.monotonic())):
             raise ToolError(f'no message on {topic} within {args.timeout:g} s')
         start = time.monotonic()

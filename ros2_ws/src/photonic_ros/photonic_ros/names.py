@@ -4,6 +4,8 @@ Section controllers are nodes named ``<section_id>`` in namespace ``/mesh``,
 so their private names ``~/state`` etc. resolve to the names below.
 """
 
+from typing import Any
+
 CHIP_NAMESPACE = '/chip'
 MESH_NAMESPACE = '/mesh'
 RECEIVERS = '/chip/receivers'
@@ -50,3 +52,14 @@ def set_target(section_id: str) -> str:
 def set_power(section_id: str) -> str:
     """Service that holds an open-loop section's heater at a given power."""
     return f'{section_node(section_id)}/set_power'
+
+
+def lockstep_topics(structure: Any) -> list[str]:
+    """Topics with a message per lockstep sample, as ``RECORDED`` reports on them.
+
+    Every detector group's photocurrents, the receivers (if the chip has
+    any) and every section's heater command, for a photonic_mesh ChipStructure.
+    """
+    topics = [photocurrents(g) for g in structure.detector_groups() if g != 'receivers']
+    topics += [RECEIVERS] if structure.receiver_ids else []
+    return topics + [heater_command(s) for s in structure.all_section_ids]

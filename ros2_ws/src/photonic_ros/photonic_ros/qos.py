@@ -7,6 +7,13 @@ available for that long. State that late joiners need (section configs) is
 reliable and transient local. Telemetry that may drop (states, ground truth,
 diagnostics) is reliable with a short queue, so a bag records all of it
 while a slow viewer only delays itself.
+
+Publishers of lockstep data and telemetry offer transient-local durability
+(``LOCKSTEP_PUB``, ``TELEMETRY_PUB``); the nodes' own readers ask for volatile
+and get only new messages. The recorder asks for what its publishers offer,
+so a writer that matches its reader late (discovery is two-way, and under
+load the writer's half can lag: a 16x16 bag lacked sample 0 of 18 heater
+commands) still sends it what it already published, up to the depth.
 """
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -25,3 +32,14 @@ NEWEST = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
 LATCHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                      reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+def published(profile: QoSProfile) -> QoSProfile:
+    """Return ``profile`` as a publisher offers it: transient-local durability."""
+    return QoSProfile(history=profile.history, depth=profile.depth,
+                      reliability=profile.reliability,
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+LOCKSTEP_PUB = published(LOCKSTEP)
+TELEMETRY_PUB = published(TELEMETRY)

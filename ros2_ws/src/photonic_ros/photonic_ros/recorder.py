@@ -18,12 +18,12 @@ import sys
 import time
 from typing import Any, Optional, Sequence, Union
 
-from builtin_interfaces.msg import Time
 import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
+from rclpy.time import Time
 from rclpy.utilities import remove_ros_args
 from rosgraph_msgs.msg import Clock as ClockMessage
 
@@ -253,7 +253,7 @@ class Recorder(Node):
             self._stall = (now, newest)
         if reached > self._progress_sent:
             self._progress_sent = reached
-            stamp = Time(sec=reached // 1_000_000_000, nanosec=reached % 1_000_000_000)
+            stamp = Time(nanoseconds=reached).to_msg()
             self._progress_publisher.publish(ClockMessage(clock=stamp))
 
 
@@ -302,7 +302,7 @@ def main(args: Optional[list[str]] = None) -> None:
     argv = sys.argv if args is None else args
     options = _parser().parse_args(remove_ros_args(argv)[1:])
     parent = os.getppid()
-    stop = StopFlag()
+    stop = StopFlag(shutdown_limit_s=None)  # no watchdog cuts a bag's close short
     rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     stop.install()
     recorder = executor = None

@@ -7,11 +7,23 @@ raises KeyboardInterrupt inside whatever callback runs, which the
 EventsExecutor reports as a fatal callback error; ``run`` installs handlers
 that only ask the loop to stop, so the nodes finish their callback, are
 destroyed and the context shuts down in order.
+
+Two things bound a stop. A node that must see something through before it
+goes (the chip, until a recorder holds its last sample) says so in
+``shutdown_pending``; the loop spins on until it returns None, at most
+``FINISH_LIMIT_S``. And the first signal arms faulthandler's watchdog: a
+process still alive ``SHUTDOWN_LIMIT_S`` later prints every thread's stack
+and exits 1. It runs on a C thread, so it also ends a teardown stuck in C
+with the GIL held (seen in ``Node.destroy_node``), where no Python signal
+handler could run.
 """
 
 from __future__ import annotations
 
+import faulthandler
 import signal
+import sys
+import time
 from typing import Any, Callable, Sequence
 
 import rclpy
@@ -20,11 +32,20 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
 
-class StopFlag:
-    """Set by SIGINT/SIGTERM; the spin loop checks it between callbacks."""
+FINISH_LIMIT_S = 15.0
+SHUTDOWN_LIMIT_S = 40.0
 
-    def __init__(self) -> None:
+
+class StopFlag:
+    """Set by SIGINT/SIGTERM; the spin loop checks it between callbacks.
+
+    The first signal arms the shutdown watchdog (``shutdown_limit_s``; None:
+    none), for processes whose teardown must be bounded.
+    """
+
+    def __init__(self, shutdown_limit_s: float | None = SHUTDOWN_LIMIT_S) -> None:
         self.stop = False
+        self.shutdown_limit_s = shutdown_limit_s
 
     def install(self) -> None:
         """Handle SIGINT and SIGTERM by setting the flag."""
@@ -32,6 +53,8 @@ class StopFlag:
             signal.signal(signum, self._handle)
 
     def _handle(self, signum: int, frame: object) -> None:
+        if not self.stop and self.shutdown_limit_s is not None:
+            faulthandler.dump_traceback_later(self.shutdown_limit_s, exit=True, file=sys.stderr)
         self.stop = True
 
 
@@ -63,15 +86,41 @@ def spin_until_stopped(executor: Any, context: rclpy.context.Context | None = No
             break
 
 
+def finish(executor: Any, nodes: Sequence[Node], context: rclpy.context.Context | None = None,
+           timeout_sec: float = 0.1, limit_s: float = FINISH_LIMIT_S) -> None:
+    """Spin until no node's ``shutdown_pending()`` names work left, at most ``limit_s``.
+
+    ``shutdown_pending`` is optional; its first call also tells the node to
+    stop its own work (the chip stops stepping). The nodes log what they wait for.
+    """
+    finishing = [n for n in nodes if hasattr(n, 'shutdown_pending')]
+    deadline = time.monotonic() + limit_s
+    while rclpy.ok(context=context):
+        pending = {n: n.shutdown_pending() for n in finishing}
+        finishing = [n for n, what in pending.items() if what is not None]
+        if not finishing:
+            return
+        if time.monotonic() >= deadline:
+            for node in finishing:
+                node.get_logger().warning(f'stopping after {limit_s:g} s although '
+                                          f'{pending[node]}')
+            return
+        try:
+            executor.spin_once(timeout_sec=timeout_sec)
+        except (KeyboardInterrupt, ExternalShutdownException):
+            return
+
+
 def spin_nodes(nodes: Sequence[Node], executor_kind: str = 'events',
                context: rclpy.context.Context | None = None, timeout_sec: float = 0.1,
                stop: StopFlag | None = None) -> None:
-    """Spin ``nodes`` on one executor until shutdown or ``stop``; destroys them afterwards."""
+    """Spin ``nodes`` on one executor until shutdown or ``stop``; ``finish``, destroy them."""
     executor = make_executor(executor_kind, context)
     for node in nodes:
         executor.add_node(node)
     try:
         spin_until_stopped(executor, context, timeout_sec, stop)
+        finish(executor, nodes, context, timeout_sec)
     finally:
         executor.shutdown()
         for node in nodes:
@@ -79,9 +128,10 @@ def spin_nodes(nodes: Sequence[Node], executor_kind: str = 'events',
 
 
 def run(make_nodes: Callable[[], Sequence[Node]], args: list[str] | None = None,
-        executor_kind: str = 'events') -> None:
+        executor_kind: str = 'events', shutdown_limit_s: float | None = SHUTDOWN_LIMIT_S
+        ) -> None:
     """Entry-point body: init rclpy, build nodes, spin until a signal, always shut down."""
-    stop = StopFlag()
+    stop = StopFlag(shutdown_limit_s)
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     stop.install()
     try:

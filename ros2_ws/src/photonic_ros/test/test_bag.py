@@ -278,8 +278,12 @@ def test_recorder_records_every_message_of_live_and_latched_topics(ros_context, 
                              reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
     latched = source.create_publisher(String, '/bag_test/config', latched_qos)
+    # What the graph's lockstep publishers offer: published before the recorder
+    # matched (a writer that discovers its reader late), delivered all the same.
+    early = source.create_publisher(HeaterCommand, '/bag_test/early_command', qos.LOCKSTEP_PUB)
     for index in range(count):  # before the recorder exists: only latching delivers them
         latched.publish(String(data=f'config {index}'))
+        early.publish(heater_command(index))
     live = {'/bag_test/photocurrents': source.create_publisher(
                 Photocurrents, '/bag_test/photocurrents', qos.LOCKSTEP),
             '/bag_test/heater_command': source.create_publisher(
@@ -290,7 +294,7 @@ def test_recorder_records_every_message_of_live_and_latched_topics(ros_context, 
     executor = make_executor('events', ros_context)
     executor.add_node(source)
     executor.add_node(recorder)
-    wanted = {'/bag_test/config', *live}
+    wanted = {'/bag_test/config', '/bag_test/early_command', *live}
     try:
         assert spin_until(executor, lambda: set(recorder.recorded_topics) == wanted and all(
             publisher.get_subscription_count() for publisher in live.values()), 15.0), \
@@ -314,6 +318,7 @@ def test_recorder_records_every_message_of_live_and_latched_topics(ros_context, 
     offered = {entry['topic_metadata']['name']: entry['topic_metadata']['offered_qos_profiles']
                for entry in metadata['topics_with_message_count']}
     assert offered['/bag_test/config'][0]['durability'] == 'transient_local'
+    assert offered['/bag_test/early_command'][0]['durability'] == 'transient_local'
     assert offered['/bag_test/photocurrents'][0]['reliability'] == 'reliable'
     messages, counts = rosbags_messages(directory)
     assert counts == expected
@@ -321,8 +326,9 @@ def test_recorder_records_every_message_of_live_and_latched_topics(ros_context, 
     assert [m.sample for m in by_topic['/bag_test/photocurrents']] == list(range(count))
     assert [m.data for m in by_topic['/bag_test/config']] == [
         f'config {index}' for index in range(count)]
+    assert [m.sample for m in by_topic['/bag_test/early_command']] == list(range(count))
     decoded = mcap_messages(directory)
-    assert len(decoded) == 3 * count
+    assert len(decoded) == 4 * count
     for topic, log_ns, publish_ns, message in decoded:
         if topic == '/bag_test/photocurrents':
             assert_same(photocurrents(message.sample), message)

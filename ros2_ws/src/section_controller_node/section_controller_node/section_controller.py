@@ -394,11 +394,11 @@ class SectionController(LifecycleNode):
         self._bank = self._make_bank(held)
         self._check_names()
         self._command_pub = self.create_publisher(HeaterCommand, '~/heater_command',
-                                                  qos.LOCKSTEP)
-        self._state_pub = self.create_publisher(SectionState, '~/state', qos.TELEMETRY)
+                                                  qos.LOCKSTEP_PUB)
+        self._state_pub = self.create_publisher(SectionState, '~/state', qos.TELEMETRY_PUB)
         self._config_pub = self.create_publisher(SectionConfig, '~/config', qos.LATCHED)
         self._diagnostics_pub = self.create_publisher(DiagnosticArray, names.DIAGNOSTICS,
-                                                      qos.TELEMETRY)
+                                                      qos.TELEMETRY_PUB)
         self._entities = [(self.destroy_publisher, publisher) for publisher in (
             self._command_pub, self._state_pub, self._config_pub, self._diagnostics_pub)]
         for group in wiring.groups:

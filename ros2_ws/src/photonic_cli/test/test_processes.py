@@ -1,0 +1,66 @@
+"""The supervisor of ``photonic up``: the order and escalation of a stop (no ROS needed)."""
+
+import signal
+import sys
+import time
+
+from photonic_cli.main import stop_stages
+from photonic_cli.processes import Supervisor
+
+# A child that notes when it got SIGINT and ends 0.3 s later, or ignores SIGINT.
+CHILD = """
+import signal, sys, time
+name, log, ignore = sys.argv[1], sys.argv[2], sys.argv[3] == 'ignore'
+
+def on_sigint(signum, frame):
+    with open(log, 'a') as out:
+        out.write(f'{name}\\n')
+    if not ignore:
+        time.sleep(0.3)
+        sys.exit(0)
+
+signal.signal(signal.SIGINT, on_sigint)
+signal.signal(signal.SIGTERM, signal.SIG_IGN if ignore else signal.SIG_DFL)
+print('ready', flush=True)
+while True:
+    time.sleep(1)
+"""
+
+
+def _start(supervisor, tmp_path, names, ignoring=()):
+    log = tmp_path / 'sigint.log'
+    for name in names:
+        mode = 'ignore' if name in ignoring else 'exit'
+        supervisor.start(name, [sys.executable, '-c', CHILD, name, str(log), mode])
+    deadline = time.monotonic() + 30
+    outputs = [tmp_path / f'{name}.log' for name in names]
+    while not all(p.is_file() and b'ready' in p.read_bytes() for p in outputs):
+        assert time.monotonic() < deadline, 'children did not start within 30 s'
+        time.sleep(0.05)  # polling the children's logs, with a deadline
+    return log
+
+
+def test_the_graph_stops_chip_first_then_controllers_then_orchestrator_then_the_rest():
+    names = ['discovery_server', 'chip', 'controllers_0', 'controllers_1', 'orchestrator']
+    assert stop_stages(names) == [['chip'], ['controllers_0', 'controllers_1'],
+                                  ['orchestrator']]
+    assert stop_stages(['chip', 'controllers']) == [['chip'], ['controllers']]
+
+
+def test_stop_goes_stage_by_stage_each_after_the_last_one_exited(tmp_path):
+    supervisor = Supervisor(log_dir=tmp_path)
+    log = _start(supervisor, tmp_path, ['server', 'chip', 'controllers', 'orchestrator'])
+    results = supervisor.stop([['chip'], ['controllers'], ['orchestrator']])
+    assert results == {'server': 0, 'chip': 0, 'controllers': 0, 'orchestrator': 0}
+    assert log.read_text().split() == ['chip', 'controllers', 'orchestrator', 'server']
+
+
+def test_a_child_that_ignores_sigint_and_sigterm_is_killed_and_the_next_stage_goes_on(tmp_path):
+    supervisor = Supervisor(log_dir=tmp_path)
+    log = _start(supervisor, tmp_path, ['chip', 'controllers'], ignoring=('chip',))
+    started = time.monotonic()
+    results = supervisor.stop([['chip']], timeout_s=1.0)
+    elapsed = time.monotonic() - started
+    assert results == {'chip': -signal.SIGKILL, 'controllers': 0}
+    assert log.read_text().split() == ['chip', 'controllers']
+    assert 6.0 <= elapsed < 20.0  # 1 s after SIGINT, 5 s after SIGTERM, then SIGKILL

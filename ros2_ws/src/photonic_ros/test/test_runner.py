@@ -1,0 +1,62 @@
+"""runner: a stop is bounded even when a node's teardown hangs."""
+
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+pytestmark = pytest.mark.ros
+
+# A node whose destroy_node never returns, run as an entry point with a 2 s watchdog.
+STUCK_TEARDOWN = """
+from rclpy.node import Node
+from photonic_ros import runner
+
+
+class Stuck(Node):
+    def __init__(self):
+        super().__init__('stuck_teardown')
+        self.ready = self.create_timer(0.05, self.say_ready)
+
+    def say_ready(self):
+        self.ready.cancel()
+        print('ready', flush=True)
+
+    def destroy_node(self):
+        while True:
+            pass
+
+
+runner.run(lambda: [Stuck()], shutdown_limit_s=2.0)
+"""
+
+
+def test_a_hung_teardown_ends_with_every_threads_stack_after_the_shutdown_limit(
+        tmp_path, fastdds_shm_cleanup):
+    out, err = tmp_path / 'stdout', tmp_path / 'stderr'
+    with open(out, 'wb') as stdout, open(err, 'wb') as stderr:
+        process = subprocess.Popen([sys.executable, '-c', STUCK_TEARDOWN], stdout=stdout,
+                                   stderr=stderr, stdin=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 30
+        while b'ready' not in out.read_bytes():
+            assert process.poll() is None, err.read_text()
+            assert time.monotonic() < deadline, 'the node did not spin within 30 s'
+            try:
+                process.wait(0.1)  # returns early only if the process ended: asserted above
+            except subprocess.TimeoutExpired:
+                pass
+        signalled = time.monotonic()
+        process.send_signal(signal.SIGTERM)
+        process.wait(20)
+        elapsed = time.monotonic() - signalled
+    finally:
+        if process.poll() is None:
+            process.kill()
+            process.wait(10)
+    text = err.read_text()
+    assert process.returncode == 1, text
+    assert 'Timeout (0:00:02)!' in text and 'in destroy_node' in text, text
+    assert 2.0 <= elapsed < 15.0
