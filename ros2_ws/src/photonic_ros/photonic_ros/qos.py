@@ -12,8 +12,9 @@ Publishers of lockstep data and telemetry offer transient-local durability
 (``LOCKSTEP_PUB``, ``TELEMETRY_PUB``); the nodes' own readers ask for volatile
 and get only new messages. The recorder asks for what its publishers offer,
 so a writer that matches its reader late (discovery is two-way, and under
-load the writer's half can lag: a 16x16 bag lacked sample 0 of 18 heater
-commands) still sends it what it already published, up to the depth.
+load the writer's half can lag: 16x16 bags lacked the first samples of 7 and
+18 heater commands) still sends it what it already published, up to the
+depth. At 16x16 this costs about a third of the graph's speed (README).
 """
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
