@@ -50,26 +50,33 @@ def _wait(executor: Any, future: Any, timeout_s: float, what: str,
     return future.result()
 
 
-GOAL_ATTEMPTS = 3
 GOAL_RESPONSE_S = 10.0
 
 
 def _send_goal(executor: Any, action: Any, goal: Any, on_feedback: Any,
-               stop: threading.Event) -> Any:
-    """Send the program goal; send it again if its response does not come.
+               stop: threading.Event, timeout_s: float) -> Any:
+    """Send the program goal; send it again every GOAL_RESPONSE_S until ``timeout_s``.
 
     Right after a client appears, the server's response can be lost while
     Fast DDS still matches the client's reader ("failed to send response
-    (timeout)"): the goal runs but its client never hears of it. The next
-    goal preempts that one, so resending is safe.
+    (timeout)"): the goal runs but its client never hears of it. While a
+    16x16 graph starts, that lasted over 30 s. The next goal preempts the
+    lost one, so resending is safe.
     """
-    for attempt in range(1, GOAL_ATTEMPTS + 1):
+    deadline = time.monotonic() + timeout_s
+    tries = 0
+    while True:
+        tries += 1
         future = action.send_goal_async(goal, feedback_callback=on_feedback)
+        wait_s = min(GOAL_RESPONSE_S, max(0.0, deadline - time.monotonic()))
         try:
-            return _wait(executor, future, GOAL_RESPONSE_S, 'sending the goal', stop)
+            return _wait(executor, future, wait_s, 'sending the goal', stop)
         except ExperimentError:
-            if stop.is_set() or attempt == GOAL_ATTEMPTS:
+            if stop.is_set():
                 raise
+            if time.monotonic() >= deadline:
+                raise ExperimentError(f'sending the goal: no answer within {timeout_s:g} s '
+                                      f'({tries} tries)') from None
             print(f'photonic mvm: no answer to the goal within {GOAL_RESPONSE_S:g} s; '
                   'sending it again', file=sys.stderr, flush=True)
 
@@ -218,7 +225,7 @@ class Experiment:
                                   f'sample {fb.sample}')
             # Created now, so it is matched both ways long before the first product.
             client = node.create_client(MatrixVectorProduct, '/orchestrator/multiply')
-            handle = _send_goal(executor, action, goal, on_feedback, self.stop)
+            handle = _send_goal(executor, action, goal, on_feedback, self.stop, self.timeout_s)
             outcome = _wait(executor, handle.get_result_async(), self.timeout_s, 'programming',
                             self.stop)
             program = outcome.result

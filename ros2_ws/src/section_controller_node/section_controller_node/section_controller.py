@@ -395,7 +395,9 @@ class SectionController(LifecycleNode):
         self._check_names()
         self._command_pub = self.create_publisher(HeaterCommand, '~/heater_command',
                                                   qos.LOCKSTEP_PUB)
-        self._state_pub = self.create_publisher(SectionState, '~/state', qos.TELEMETRY_PUB)
+        # Volatile: offered transient local (qos.TELEMETRY_PUB) the 255 states of a
+        # 16x16 mesh slowed the whole graph by a third (README, 16x16 runs).
+        self._state_pub = self.create_publisher(SectionState, '~/state', qos.TELEMETRY)
         self._config_pub = self.create_publisher(SectionConfig, '~/config', qos.LATCHED)
         self._diagnostics_pub = self.create_publisher(DiagnosticArray, names.DIAGNOSTICS,
                                                       qos.TELEMETRY_PUB)
