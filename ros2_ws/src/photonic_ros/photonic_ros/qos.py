@@ -8,14 +8,15 @@ reliable and transient local. Telemetry that may drop (states, ground truth,
 diagnostics) is reliable with a short queue, so a bag records all of it
 while a slow viewer only delays itself.
 
-Publishers of lockstep data and of the chip's telemetry offer transient-local
-durability (``LOCKSTEP_PUB``, ``TELEMETRY_PUB``); the nodes' own readers ask
-for volatile and get only new messages. The recorder asks for what its publishers offer,
-so a writer that matches its reader late (discovery is two-way, and under
-load the writer's half can lag: 16x16 bags lacked the first samples of 7 and
-18 heater commands) still sends it what it already published, up to the
-depth. Section states stay volatile: offered transient local, the 255 of a
-16x16 mesh cost a third of the graph's speed (README).
+Publishers of lockstep data, ground truth and diagnostics offer
+transient-local durability (``LOCKSTEP_PUB``, ``TELEMETRY_PUB``); the nodes'
+own readers ask for volatile and get only new messages. The recorder asks
+for what its publishers offer, so a writer that matches its reader late
+(discovery is two-way, and under load the writer's half can lag: 16x16 bags
+lacked the first samples of 7 and 18 heater commands) still sends it what it
+already published, up to the depth. Section states stay volatile: offered
+transient local, the 255 of a 16x16 mesh cost a third of the graph's speed
+(README).
 """
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
