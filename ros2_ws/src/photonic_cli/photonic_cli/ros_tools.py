@@ -28,6 +28,12 @@ _NODE_NAME = '_photonic_cli'  # hidden (leading _), with the pid appended
 _TIMEOUT_HELP = 'seconds to wait for the graph (default: %(default)s)'
 
 
+# Node services that only read, so a request may be sent again (Session.call).
+_READ_ONLY_SERVICES = ('list_parameters', 'get_parameters', 'get_state',
+                       'get_available_transitions')
+RESEND_S = 5.0
+
+
 class ToolError(Exception):
     """A one-line error for the user, with the exit code to leave with."""
 
@@ -124,17 +130,30 @@ class _Session:
         return last[0]
 
     def call(self, service_type: Any, name: str, request: Any, timeout_s: float,
-             missing: Callable[[], str] | None = None) -> Any:
-        """Call a service: wait for it and for the answer, each within ``timeout_s``."""
+             missing: Callable[[], str] | None = None, read_only: bool = False) -> Any:
+        """Call a service: wait for it and for the answer, each within ``timeout_s``.
+
+        A ``read_only`` request is sent again every RESEND_S until an answer
+        comes: right after a client appears, its request or the answer can be
+        lost while the endpoints still match (a CI run lost a get_state so).
+        """
         client = self.node.create_client(service_type, name)
         try:
             if not self.wait(client.service_is_ready, timeout_s):
                 raise ToolError(missing() if missing else
                                 f'service {name} is not available (waited {timeout_s:g} s)')
-            future = client.call_async(request)
-            if not self.wait(future.done, timeout_s):
-                raise ToolError(f'service {name} did not answer within {timeout_s:g} s')
-            return future.result()
+            deadline = time.monotonic() + timeout_s
+            futures = []
+            while True:
+                futures.append(client.call_async(request))
+                step = RESEND_S if read_only else timeout_s
+                left = deadline - time.monotonic()
+                if self.wait(lambda: any(f.done() for f in futures), max(0.0, min(step, left))):
+                    return next(f for f in futures if f.done()).result()
+                if time.monotonic() >= deadline:
+                    tries = f' ({len(futures)} tries)' if len(futures) > 1 else ''
+                    raise ToolError(f'service {name} did not answer within {timeout_s:g} s'
+                                    + tries)
         finally:
             self.node.destroy_client(client)
 
@@ -459,7 +478,8 @@ def _node_call(session: _Session, args: argparse.Namespace, kind: str, service: 
     node = _node_name(args.node)
     request = service_type.Request(**fields)
     return session.call(service_type, f'{node}/{service}', request, args.timeout,
-                        _node_missing(session, node, kind, args.timeout))
+                        _node_missing(session, node, kind, args.timeout),
+                        read_only=service in _READ_ONLY_SERVICES)
 
 
 @_command
