@@ -93,22 +93,22 @@ def finish(executor: Any, nodes: Sequence[Node], context: rclpy.context.Context 
     ``shutdown_pending`` is optional; its first call also tells the node to
     stop its own work (the chip stops stepping). The nodes log what they wait for.
     """
-    finishing = [n for n in nodes if hasattr(n, 'shutdown_pending')]
+    pending = {n: '' for n in nodes if hasattr(n, 'shutdown_pending')}
     deadline = time.monotonic() + limit_s
-    while rclpy.ok(context=context):
-        pending = {n: n.shutdown_pending() for n in finishing}
-        finishing = [n for n, what in pending.items() if what is not None]
-        if not finishing:
-            return
-        if time.monotonic() >= deadline:
-            for node in finishing:
-                node.get_logger().warning(f'stopping after {limit_s:g} s although '
-                                          f'{pending[node]}')
-            return
-        try:
-            executor.spin_once(timeout_sec=timeout_sec)
-        except (KeyboardInterrupt, ExternalShutdownException):
-            return
+
+    def settled() -> bool:
+        for node in list(pending):
+            what = node.shutdown_pending()
+            if what is None:
+                del pending[node]
+            else:
+                pending[node] = what
+        return not pending or time.monotonic() >= deadline
+
+    spin_until_stopped(executor, context, timeout_sec, until=settled)
+    if time.monotonic() >= deadline:
+        for node, what in pending.items():
+            node.get_logger().warning(f'stopping after {limit_s:g} s although {what}')
 
 
 def spin_nodes(nodes: Sequence[Node], executor_kind: str = 'events',
