@@ -143,10 +143,10 @@ class _Session:
                 raise ToolError(missing() if missing else
                                 f'service {name} is not available (waited {timeout_s:g} s)')
             deadline = time.monotonic() + timeout_s
+            step = RESEND_S if read_only else timeout_s
             futures = []
             while True:
                 futures.append(client.call_async(request))
-                step = RESEND_S if read_only else timeout_s
                 left = deadline - time.monotonic()
                 if self.wait(lambda: any(f.done() for f in futures), max(0.0, min(step, left))):
                     return next(f for f in futures if f.done()).result()
