@@ -45,6 +45,8 @@ def test_photonic_mvm_on_a_4x4_mesh(tmp_path):
 LOCKSTEP_TOPICS = ('/chip/gen_r0/photocurrents', '/chip/mzi_c0_r0/photocurrents',
                    '/chip/receivers', '/mesh/gen_r0_psi/heater_command',
                    '/mesh/mzi_c0_r0_phi/heater_command', '/mesh/mzi_c0_r0_theta/heater_command')
+STATE_TOPICS = ('/mesh/gen_r0_psi/state', '/mesh/mzi_c0_r0_phi/state',
+                '/mesh/mzi_c0_r0_theta/state')
 
 
 def test_photonic_mvm_paper_records_a_bag_both_readers_accept(tmp_path):
@@ -54,7 +56,7 @@ def test_photonic_mvm_paper_records_a_bag_both_readers_accept(tmp_path):
     assert summary['products'] == 9 and summary['power_bits'] > 6.5
     (bag,) = list((tmp_path / 'bags').iterdir())
     assert bag.name.endswith('_paper2x2_paper_mvm')
-    rosbags_counts, mcap_counts, samples = _read_both(bag)
+    rosbags_counts, mcap_counts, samples = _read_both(bag, LOCKSTEP_TOPICS + STATE_TOPICS)
     assert rosbags_counts == mcap_counts
     with AnyReader([bag]) as reader:
         truth = [c for c in reader.connections if c.topic == '/chip/ground_truth']
@@ -63,25 +65,28 @@ def test_photonic_mvm_paper_records_a_bag_both_readers_accept(tmp_path):
         assert decoded.n_modes == 2 and len(decoded.unitary_real) == 4
     for topic, values in samples.items():
         # Every sample from 0 to the end, once: the chip waited for the recorder,
-        # which subscribes to the ground truth after every other topic.
+        # which subscribes to the ground truth after every other topic. The states
+        # too: each controller read the chip only once its state writer had matched
+        # the orchestrator's monitor and recorder.
         assert values and min(values) == 0, (topic, min(values))
         assert sorted(values) == list(range(max(values) + 1)), (
             f'{topic}: {max(values) + 1 - len(set(values))} samples missing')
     # The end too: photonic up stops the chip first, and the chip stays until
     # the recorder holds its last sample, the controllers' answers included.
     (last,) = re.findall(r'stopping: the last sample published is (\d+)', output)
-    assert {max(v) for v in samples.values()} == {int(last)}
+    assert {max(samples[t]) for t in LOCKSTEP_TOPICS} == {int(last)}
+    assert all(max(samples[t]) <= int(last) for t in STATE_TOPICS)
 
 
-def _read_both(bag):
-    """Read a bag with rosbags and mcap_ros2: counts per topic, lockstep topics' samples."""
+def _read_both(bag, topics=LOCKSTEP_TOPICS):
+    """Read a bag with rosbags and mcap_ros2: counts per topic, the samples of ``topics``."""
     import warnings
     from rosbags.highlevel import AnyReader
     with warnings.catch_warnings():
         warnings.simplefilter('ignore', DeprecationWarning)
         from mcap_ros2.reader import read_ros2_messages
     (mcap_file,) = list(bag.glob('*.mcap'))
-    samples = {t: [] for t in LOCKSTEP_TOPICS}
+    samples = {t: [] for t in topics}
     mcap_counts = {}
     for message in read_ros2_messages(str(mcap_file)):
         topic = message.channel.topic

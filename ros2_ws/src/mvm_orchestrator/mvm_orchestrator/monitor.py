@@ -57,8 +57,10 @@ class MeshMonitor(Node):
         self._lock = threading.Lock()
         self._wake: Callable[[], None] = lambda: None
         self.states: dict[str, SectionState] = {}
-        self._prs: dict[str, deque[float]] = {s: deque(maxlen=pr_window)
-                                              for s in structure.all_section_ids}
+        self._pr_window = pr_window
+        # (sample, measured PR) of the last active states of each section.
+        self._prs: dict[str, deque[tuple[int, float]]] = {
+            s: deque(maxlen=pr_window) for s in structure.all_section_ids}
         self.latest_sample = -1
         self.latest_stamp_ns = 0
         self.sample_period_s = 0.0
@@ -89,10 +91,20 @@ class MeshMonitor(Node):
 
     # Queries -------------------------------------------------------------
     def pr_mean(self, section_id: str) -> float:
-        """Mean measured PR of the last few states of a section (NaN if none)."""
+        """Mean measured PR of a section over the last ``pr_window`` samples (NaN if none).
+
+        The window ends at the section's newest active state, so states from
+        before a gap never count: a monitor that lags over 50 samples behind
+        loses states (``qos.TELEMETRY``'s depth), and the ones left from before
+        the gap can be from before the lock its newest state reports.
+        """
         with self._lock:
-            values = list(self._prs[section_id])
-        return float(np.mean(values)) if values else float('nan')
+            entries = list(self._prs[section_id])
+        if not entries:
+            return float('nan')
+        newest = entries[-1][0]
+        return float(np.mean([pr for sample, pr in entries
+                              if sample > newest - self._pr_window]))
 
     def dark(self) -> tuple[np.ndarray, np.ndarray]:
         """Mean dark currents of the output detectors and the receivers' diodes."""
@@ -130,7 +142,8 @@ class MeshMonitor(Node):
         with self._lock:
             self.states[section_id] = message
             if message.active and not np.isnan(message.measured_pr):
-                self._prs[section_id].append(float(message.measured_pr))
+                self._prs[section_id].append((int(message.sample),
+                                              float(message.measured_pr)))
         self._check_waiters()
 
     def _on_photocurrents(self, message: Photocurrents) -> None:

@@ -1,4 +1,4 @@
-"""Checks of the mvm_orchestrator package skeleton (the node comes in a later issue)."""
+"""Checks of the mvm_orchestrator package: it imports, and package.xml names its dependencies."""
 
 import importlib
 from pathlib import Path

@@ -130,6 +130,11 @@ _RUNTIME_PARAMETERS: dict[str, tuple[Any, str, bool, Any, Any]] = {
 }
 
 
+def _node_names(endpoints: Sequence[Any]) -> set[str]:
+    """Fully qualified names of the nodes of graph endpoints (``TopicEndpointInfo``)."""
+    return {f'{e.node_namespace.rstrip("/")}/{e.node_name}' for e in endpoints}
+
+
 def _list_ids(ids: Sequence[str]) -> str:
     """Spell out ``ids``, or the first of them and how many there are."""
     if len(ids) <= _MAX_LISTED_IDS:
@@ -394,6 +399,8 @@ class ChipNode(Node):
                                                             qos.TELEMETRY_PUB)
         self._group_publisher_of = {g: p for g, _, _, p in self._group_publishers}
         self._group_publisher_of['receivers'] = self._receiver_publisher
+        self._read_at: dict[str, tuple[int, frozenset[str]]] = {}  # what _read_by said yes to
+        self._commanders_at: dict[str, tuple[int, set[str]]] = {}
 
     def _describe(self) -> str:
         if self._kind == 'paper':
@@ -573,15 +580,47 @@ class ChipNode(Node):
         """Return expected sections lacking a command publisher, groups lacking readers."""
         sections = tuple(s for s in self._expected
                          if self._command_subscriptions[s].get_publisher_count() < 1)
-        readers: dict[str, int] = {}
+        readers: dict[str, set[str]] = {}
         for section in self._expected:
+            commanders = self._commanders(section) if section not in sections else set()
             for group in self._section_groups[section]:
-                readers[group] = readers.get(group, 0) + 1
-        groups = tuple(g for g, n in readers.items() if g in self._group_publisher_of
-                       and self._group_publisher_of[g].get_subscription_count() < n)
+                readers.setdefault(group, set()).update(commanders)
+        groups = tuple(g for g, nodes in readers.items() if g in self._group_publisher_of
+                       and not self._read_by(g, nodes))
         if self._truth_publisher.get_subscription_count() < self._wait_for_observers:
             groups += (names.GROUND_TRUTH,)
         return sections, groups
+
+    def _commanders(self, section: str) -> set[str]:
+        """Nodes that publish the section's heater commands (asked when their count changes)."""
+        count = self._command_subscriptions[section].get_publisher_count()
+        cached = self._commanders_at.get(section)
+        if cached is None or cached[0] != count:
+            seen = self.get_publishers_info_by_topic(names.heater_command(section))
+            cached = self._commanders_at[section] = (count, _node_names(seen))
+        return cached[1]
+
+    def _read_by(self, group: str, nodes: set[str]) -> bool:
+        """Whether all of ``nodes`` subscribe to ``group`` and its writer has matched them.
+
+        The writer's match count alone counts other subscribers (a recorder, the
+        orchestrator) in place of a section's. So: the sections' nodes (those
+        that command them) are among the subscribers the graph shows, and the
+        writer matched every one of those. The graph is asked again only when
+        the match count changed since it last said yes.
+        """
+        if not nodes:
+            return False
+        publisher = self._group_publisher_of[group]
+        count = publisher.get_subscription_count()
+        key = (count, frozenset(nodes))
+        if self._read_at.get(group) == key:
+            return True
+        seen = self.get_subscriptions_info_by_topic(publisher.topic_name)
+        if count >= len(seen) and nodes <= _node_names(seen):
+            self._read_at[group] = key
+            return True
+        return False
 
     def _on_startup_poll(self) -> None:
         sections, groups = self.unconnected()

@@ -85,7 +85,7 @@ class FakeController(Node):
     section reads; with ``auto`` it answers a sample once all of them carried it.
     """
 
-    def __init__(self, context, structure, voltages, auto=True):
+    def __init__(self, context, structure, voltages, auto=True, read=True):
         super().__init__('fake_controller', context=context)
         self.voltages = dict(voltages)
         self.auto = auto
@@ -93,6 +93,10 @@ class FakeController(Node):
         self.seen = {s: {} for s in self.voltages}
         self.publishers_ = {s: self.create_publisher(HeaterCommand, names.heater_command(s),
                                                      qos.LOCKSTEP) for s in self.voltages}
+        if read:
+            self.read_chip()
+
+    def read_chip(self):
         for section, groups in self.groups.items():
             for group in groups:
                 kind, topic = ((ReceiverReadings, names.RECEIVERS) if group == 'receivers'
@@ -257,6 +261,30 @@ def test_lockstep_without_answers_waits_for_the_timeout_and_counts_it(graph):
         return False
 
     assert graph.until(timeouts_reported, timeout_s=3.0)
+
+
+def test_other_readers_of_the_detector_groups_do_not_stand_in_for_a_sections(graph):
+    """A recorder or the orchestrator reading a group does not make the chip start early."""
+    structure = make_structure('paper')
+    others = graph.add(Node('other_reader', context=graph.context))
+    groups = ('gen_r0', 'mzi_c0_r0')
+    for group in groups:
+        for _ in range(2):  # as many subscriptions as there are sections reading the group
+            others.create_subscription(Photocurrents, names.photocurrents(group),
+                                       lambda message: None, qos.LOCKSTEP)
+    controller = graph.add(FakeController(graph.context, structure, PAPER_VOLTAGES,
+                                          read=False))
+    chip = graph.chip(chip='paper', lockstep_timeout_s=10.0, startup_timeout_s=10.0,
+                      max_samples=5)
+    writers = [p for p in chip.publishers
+               if p.topic_name in {names.photocurrents(g) for g in groups}]
+    assert graph.until(lambda: all(w.get_subscription_count() == 2 for w in writers)
+                       and not chip.unconnected()[0])
+    assert not graph.until(lambda: chip.samples_stepped > 0, timeout_s=1.0)
+    assert chip.unconnected() == ((), groups)
+    controller.read_chip()
+    assert graph.until(lambda: chip.samples_stepped == 5)
+    assert chip.lockstep_timeouts == 0
 
 
 def test_lockstep_with_no_expected_sections_steps_without_waiting(graph):

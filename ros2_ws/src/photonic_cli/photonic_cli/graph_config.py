@@ -154,6 +154,12 @@ class GraphConfig:
         params = {'chip': self.chip.get('chip', 'paper'),
                   'n_modes': int(self.structure.layout.n_modes),
                   'topology': self.structure.layout.topology}
+        if self.lockstep and self.orchestrator is not None:
+            # The orchestrator's monitor and recorder get the section's states from sample 0.
+            record = self.orchestrator.parameters.get('record', True)
+            params['wait_for_observers'] = 1 + bool(record)
+            if 'startup_timeout_s' in self.chip:
+                params['startup_timeout_s'] = float(self.chip['startup_timeout_s'])
         params.update(self.common)
         params.update(self.sections[section_id])
         params['section_id'] = section_id

@@ -48,6 +48,24 @@ def test_explicit_section_parameters_win_over_the_program():
     assert 'target_pr' in config.sections['mzi_c0_r0_theta']
 
 
+@pytest.mark.parametrize('orchestrator, clock, expected', [
+    ({}, 'lockstep', 2),                                  # the monitor and the recorder
+    ({'parameters': {'record': False}}, 'lockstep', 1),   # the monitor only
+    (None, 'lockstep', None),
+    ({}, 'realtime', None)])
+def test_controllers_wait_for_the_orchestrators_state_readers(orchestrator, clock, expected):
+    document = {'chip': {'chip': 'mesh', 'n_modes': 2, 'clock_mode': clock,
+                         'startup_timeout_s': 120.0}}
+    if orchestrator is not None:
+        document['orchestrator'] = orchestrator
+    params = parse_config(document).section_parameters('mzi_c0_r0_phi')
+    assert params.get('wait_for_observers') == expected
+    assert params.get('startup_timeout_s') == (None if expected is None else 120.0)
+    document['controllers'] = {'parameters': {'wait_for_observers': 0}}
+    assert parse_config(document).section_parameters('mzi_c0_r0_phi').get(
+        'wait_for_observers', 0) == 0
+
+
 def test_processes_mode_past_thirty_processes_uses_the_discovery_server():
     config = parse_config({'chip': {'chip': 'mesh', 'n_modes': 6},
                            'controllers': {'mode': 'processes'}})

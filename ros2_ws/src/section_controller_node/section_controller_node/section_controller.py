@@ -56,6 +56,7 @@ DEFAULT_NODE_NAME = 'section_controller'
 # oldest are dropped (a chip in lockstep never gets more than one ahead).
 MAX_PENDING_SAMPLES = 64
 DIAGNOSTICS_PERIOD_S = 1.0
+OBSERVER_POLL_S = 0.2
 
 # Parameters whose change rebuilds the control bank (ControllerConfig fields).
 CONTROL_PARAMETERS = ('law', 'integral_gain', 'sine_gain', 'locked_sine_gain', 'tolerance',
@@ -206,6 +207,14 @@ def _parameter_table(section_id: str) -> list[tuple[str, Any, ParameterDescripto
             float_range=(0.0, 3600.0), constraints='> 0')),
         ('state_every', 1, descriptor(
             'Publish SectionState every n answered samples.', int_range=(1, 1_000_000))),
+        ('wait_for_observers', 0, descriptor(
+            'When configuring, read the chip only once ~/state has this many subscribers '
+            '(the orchestrator and its recorder: a lockstep chip starts when every section '
+            'reads it, so they get every state from sample 0; 0: read at once).',
+            int_range=(0, 1000))),
+        ('startup_timeout_s', 30.0, descriptor(
+            'Longest wait for wait_for_observers, in s; then the node reads the chip anyway '
+            'and warns.', float_range=(0.0, 3600.0))),
         ('autostart', False, descriptor(
             'Configure and activate right after start, as a lifecycle manager would.',
             read_only=True)),
@@ -403,17 +412,12 @@ class SectionController(LifecycleNode):
                                                       qos.TELEMETRY_PUB)
         self._entities = [(self.destroy_publisher, publisher) for publisher in (
             self._command_pub, self._state_pub, self._config_pub, self._diagnostics_pub)]
-        for group in wiring.groups:
-            if group == 'receivers':
-                subscription = self.create_subscription(
-                    ReceiverReadings, names.RECEIVERS,
-                    lambda msg: self._on_photocurrents('receivers', receiver_photocurrents(msg)),
-                    qos.LOCKSTEP)
-            else:
-                subscription = self.create_subscription(
-                    Photocurrents, names.photocurrents(group),
-                    lambda msg, group=group: self._on_photocurrents(group, msg), qos.LOCKSTEP)
-            self._entities.append((self.destroy_subscription, subscription))
+        observers = values['wait_for_observers']
+        waiting = observers > self._state_pub.get_subscription_count()
+        if waiting:
+            self._wait_for_observers(observers, values['startup_timeout_s'])
+        else:
+            self._read_chip()
         for service_type, name, callback in (
                 (SetTarget, '~/set_target', self._on_set_target),
                 (SetPower, '~/set_power', self._on_set_power)):
@@ -425,9 +429,51 @@ class SectionController(LifecycleNode):
         self._publish_config()
         self.get_logger().info(
             f'configured: {wiring.kind} section, heater {wiring.heater_id}, sensor '
-            f'{wiring.sensor_detector}, reading {", ".join(wiring.input_topics)}; holding '
+            f'{wiring.sensor_detector}, reading {", ".join(wiring.input_topics)}'
+            f'{f" once ~/state has {observers} subscribers" if waiting else ""}; holding '
             f'{held:.6g} W')
         return TransitionCallbackReturn.SUCCESS
+
+    def _read_chip(self) -> None:
+        """Subscribe to the detector groups the section reads."""
+        assert self._wiring is not None
+        for group in self._wiring.groups:
+            if group == 'receivers':
+                subscription = self.create_subscription(
+                    ReceiverReadings, names.RECEIVERS,
+                    lambda msg: self._on_photocurrents('receivers', receiver_photocurrents(msg)),
+                    qos.LOCKSTEP)
+            else:
+                subscription = self.create_subscription(
+                    Photocurrents, names.photocurrents(group),
+                    lambda msg, group=group: self._on_photocurrents(group, msg), qos.LOCKSTEP)
+            self._entities.append((self.destroy_subscription, subscription))
+
+    def _wait_for_observers(self, wanted: int, timeout_s: float) -> None:
+        """Read the chip once ~/state has ``wanted`` subscribers, or after ``timeout_s``.
+
+        The count is the writer's side of the match, which can come well after a
+        subscriber has seen this publisher; states sent before it are lost to that
+        subscriber (the states are volatile: README, 16x16 runs).
+        """
+        started = time.monotonic()
+
+        def poll() -> None:
+            count = self._state_pub.get_subscription_count()
+            waited = time.monotonic() - started
+            if count < wanted and waited < timeout_s:
+                return
+            timer.cancel()
+            if count < wanted:
+                self.get_logger().warning(
+                    f'reading the chip after {waited:.1f} s (startup_timeout_s) with {count} '
+                    f'of {wanted} subscribers of ~/state (wait_for_observers): they miss the '
+                    'first states')
+            self._read_chip()
+
+        timer = self.create_timer(OBSERVER_POLL_S, poll,
+                                  clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self._entities.append((self.destroy_timer, timer))
 
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
         """Seed the integrator from the command in force and close the loop."""

@@ -139,6 +139,7 @@ class Graph:
         self.listener = rclpy.create_node('listener', context=context)
         self.executor.add_node(self.listener)
         self.states: dict[str, SectionState] = {}
+        self.listener_nodes: list = []  # more nodes a test adds, destroyed by close
         for section_id in targets:
             self.listener.create_subscription(
                 SectionState, names.section_state(section_id),
@@ -167,7 +168,8 @@ class Graph:
 
     def close(self):
         self.executor.shutdown()
-        for node in [*self.controllers.values(), self.chip.node, self.listener]:
+        for node in [*self.controllers.values(), self.chip.node, self.listener,
+                     *self.listener_nodes]:
             node.destroy_node()
 
 
@@ -506,6 +508,40 @@ def test_cleanup_destroys_what_configure_created_and_reconfigure_works(graph_fac
     # The command in force after cleanup is the one it last commanded.
     last = graph.chip.commands[graph.chip.sample]['mzi_c0_r0_theta']
     assert graph.chip.step()['mzi_c0_r0_theta'].voltage_v == pytest.approx(last.voltage_v)
+
+
+def test_a_section_reads_the_chip_once_its_state_has_the_observers_it_waits_for(graph_factory):
+    # The graph's listener is one subscriber of ~/state; the node waits for two.
+    graph = graph_factory(targets={'mzi_c0_r0_theta': (0.6836, 1)}, configure=False,
+                          wait_for_observers=2)
+    node = graph.controllers['mzi_c0_r0_theta']
+    assert node.trigger_configure() == TransitionCallbackReturn.SUCCESS
+    assert node.trigger_activate() == TransitionCallbackReturn.SUCCESS
+    state_publisher = next(p for p in node.publishers if p.topic_name.endswith('/state'))
+    assert graph.spin(lambda: state_publisher.get_subscription_count() == 1, 10.0)
+    assert not graph.spin(lambda: bool(list(node.subscriptions)), 1.0), \
+        'it read the chip with one of two observers'
+    observer = rclpy.create_node('observer', context=graph.context)
+    graph.executor.add_node(observer)
+    graph.listener_nodes.append(observer)
+    first = []
+    observer.create_subscription(SectionState, names.section_state('mzi_c0_r0_theta'),
+                                 first.append, qos.TELEMETRY)
+    graph.chip.wait_for_controllers()
+    graph.chip.step()
+    assert graph.spin(lambda: bool(first), 5.0)
+    assert first[0].sample == 0
+
+
+def test_a_section_reads_the_chip_after_startup_timeout_s_without_its_observers(
+        graph_factory):
+    graph = graph_factory(targets={'mzi_c0_r0_theta': (0.6836, 1)}, configure=False,
+                          wait_for_observers=5, startup_timeout_s=0.5)
+    node = graph.controllers['mzi_c0_r0_theta']
+    assert node.trigger_configure() == TransitionCallbackReturn.SUCCESS
+    assert list(node.subscriptions) == []
+    graph.chip.wait_for_controllers()
+    assert graph.chip.step()['mzi_c0_r0_theta'].sample == 0
 
 
 def test_invalid_transition_id_is_rejected_and_the_node_keeps_working(graph_factory):
