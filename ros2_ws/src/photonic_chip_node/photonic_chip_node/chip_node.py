@@ -130,6 +130,10 @@ _RUNTIME_PARAMETERS: dict[str, tuple[Any, str, bool, Any, Any]] = {
 }
 
 
+# The rmw's node name of an endpoint whose node it has not heard of yet.
+_UNKNOWN_NODE = '_NODE_NAME_UNKNOWN_'
+
+
 def _node_names(endpoints: Sequence[Any]) -> set[str]:
     """Fully qualified names of the nodes of graph endpoints (``TopicEndpointInfo``)."""
     return {f'{e.node_namespace.rstrip("/")}/{e.node_name}' for e in endpoints}
@@ -581,22 +585,31 @@ class ChipNode(Node):
         sections = tuple(s for s in self._expected
                          if self._command_subscriptions[s].get_publisher_count() < 1)
         readers: dict[str, set[str]] = {}
+        unnamed: set[str] = set()  # groups of a section whose commander has no name yet
         for section in self._expected:
             commanders = self._commanders(section) if section not in sections else set()
             for group in self._section_groups[section]:
-                readers.setdefault(group, set()).update(commanders)
+                readers.setdefault(group, set()).update(commanders or ())
+                if commanders is None:
+                    unnamed.add(group)
         groups = tuple(g for g, nodes in readers.items() if g in self._group_publisher_of
-                       and not self._read_by(g, nodes))
+                       and (g in unnamed or not self._read_by(g, nodes)))
         if self._truth_publisher.get_subscription_count() < self._wait_for_observers:
             groups += (names.GROUND_TRUTH,)
         return sections, groups
 
-    def _commanders(self, section: str) -> set[str]:
-        """Nodes that publish the section's heater commands (asked when their count changes)."""
+    def _commanders(self, section: str) -> set[str] | None:
+        """Nodes that publish the section's heater commands; None while one has no name.
+
+        The graph is asked again when the number of publishers changes. It can
+        show an endpoint before the name of its node.
+        """
         count = self._command_subscriptions[section].get_publisher_count()
         cached = self._commanders_at.get(section)
         if cached is None or cached[0] != count:
             seen = self.get_publishers_info_by_topic(names.heater_command(section))
+            if any(e.node_name == _UNKNOWN_NODE for e in seen):
+                return None
             cached = self._commanders_at[section] = (count, _node_names(seen))
         return cached[1]
 
