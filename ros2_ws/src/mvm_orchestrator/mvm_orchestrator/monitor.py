@@ -94,9 +94,9 @@ class MeshMonitor(Node):
         """Mean measured PR of a section over the last ``pr_window`` samples (NaN if none).
 
         The window ends at the section's newest active state, so states from
-        before a gap never count: a monitor that lags over 50 samples behind
-        loses states (``qos.TELEMETRY``'s depth), and the ones left from before
-        the gap can be from before the lock its newest state reports.
+        before a gap never count: a monitor that lags more than 50 samples
+        behind can lose states (``qos.TELEMETRY``'s depth), and the ones left
+        from before the gap can be from before the lock its newest state reports.
         """
         with self._lock:
             entries = list(self._prs[section_id])

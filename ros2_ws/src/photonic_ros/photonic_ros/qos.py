@@ -3,10 +3,13 @@
 Lockstep data (photocurrents, receiver readings, heater commands, /clock) is
 reliable so no sample is lost; its depth (1000 samples, about a second at
 1 kHz) keeps a sample that a busy reader (the recorder) needs sent again
-available for that long. State that late joiners need (section configs) is
-reliable and transient local. Telemetry that may drop (states, ground truth,
-diagnostics) is reliable with a short queue, so a bag records all of it
-while a slow viewer only delays itself.
+available for that long. Section states, one per sample, are published
+with the same depth: with telemetry's 50, a 16x16 bag lost up to 12
+consecutive states of 72 sections mid-run while every lockstep topic was
+whole. State that late joiners need (section configs) is reliable and
+transient local. Telemetry (ground truth, diagnostics) is reliable with a
+short queue, and the nodes read states with it too, so a slow viewer only
+delays itself.
 
 Publishers of lockstep data, ground truth and diagnostics offer
 transient-local durability (``LOCKSTEP_PUB``, ``TELEMETRY_PUB``); the nodes'
@@ -16,7 +19,7 @@ for what its publishers offer, so a writer that matches its reader late
 lacked the first samples of 7 and 18 heater commands) still sends it what it
 already published, up to the depth. Section states stay volatile: offered
 transient local, the 255 of a 16x16 mesh cost a third of the graph's speed
-(README).
+(README); their controllers' ``wait_for_observers`` covers the start instead.
 """
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy

@@ -404,9 +404,10 @@ class SectionController(LifecycleNode):
         self._check_names()
         self._command_pub = self.create_publisher(HeaterCommand, '~/heater_command',
                                                   qos.LOCKSTEP_PUB)
-        # Volatile: offered transient local (qos.TELEMETRY_PUB) the 255 states of a
-        # 16x16 mesh slowed the whole graph by a third (README, 16x16 runs).
-        self._state_pub = self.create_publisher(SectionState, '~/state', qos.TELEMETRY)
+        # One state per sample, kept as long as a command for a reader's repair. Volatile:
+        # offered transient local, the 255 states of a 16x16 mesh slowed the whole graph
+        # by a third (README, 16x16 runs); wait_for_observers covers the start instead.
+        self._state_pub = self.create_publisher(SectionState, '~/state', qos.LOCKSTEP)
         self._config_pub = self.create_publisher(SectionConfig, '~/config', qos.LATCHED)
         self._diagnostics_pub = self.create_publisher(DiagnosticArray, names.DIAGNOSTICS,
                                                       qos.TELEMETRY_PUB)
