@@ -43,6 +43,7 @@ with the wall clock; no ``/clock``.
 
 from __future__ import annotations
 
+from collections import Counter
 from functools import partial
 import math
 import time
@@ -130,13 +131,9 @@ _RUNTIME_PARAMETERS: dict[str, tuple[Any, str, bool, Any, Any]] = {
 }
 
 
-# The rmw's node name of an endpoint whose node it has not heard of yet.
-_UNKNOWN_NODE = '_NODE_NAME_UNKNOWN_'
-
-
-def _node_names(endpoints: Sequence[Any]) -> set[str]:
-    """Fully qualified names of the nodes of graph endpoints (``TopicEndpointInfo``)."""
-    return {f'{e.node_namespace.rstrip("/")}/{e.node_name}' for e in endpoints}
+def _participant(endpoint: Any) -> tuple[int, ...]:
+    """Return the DDS participant (process) of a graph endpoint: its GID's GUID prefix."""
+    return tuple(endpoint.endpoint_gid[:12])
 
 
 def _list_ids(ids: Sequence[str]) -> str:
@@ -403,8 +400,8 @@ class ChipNode(Node):
                                                             qos.TELEMETRY_PUB)
         self._group_publisher_of = {g: p for g, _, _, p in self._group_publishers}
         self._group_publisher_of['receivers'] = self._receiver_publisher
-        self._read_at: dict[str, tuple[int, frozenset[str]]] = {}  # what _read_by said yes to
-        self._commanders_at: dict[str, tuple[int, set[str]]] = {}
+        self._read_at: dict[str, tuple[Any, ...]] = {}  # what _read_by last said yes to
+        self._commanders_at: dict[str, tuple[int, set[tuple[int, ...]]]] = {}
 
     def _describe(self) -> str:
         if self._kind == 'paper':
@@ -584,53 +581,50 @@ class ChipNode(Node):
         """Return expected sections lacking a command publisher, groups lacking readers."""
         sections = tuple(s for s in self._expected
                          if self._command_subscriptions[s].get_publisher_count() < 1)
-        readers: dict[str, set[str]] = {}
-        unnamed: set[str] = set()  # groups of a section whose commander has no name yet
+        needed: dict[str, Counter[tuple[int, ...]]] = {}  # group -> readers per process
         for section in self._expected:
             commanders = self._commanders(section) if section not in sections else set()
             for group in self._section_groups[section]:
-                readers.setdefault(group, set()).update(commanders or ())
-                if commanders is None:
-                    unnamed.add(group)
-        groups = tuple(g for g, nodes in readers.items() if g in self._group_publisher_of
-                       and (g in unnamed or not self._read_by(g, nodes)))
+                needed.setdefault(group, Counter()).update(commanders)
+        groups = tuple(g for g, readers in needed.items() if g in self._group_publisher_of
+                       and not self._read_by(g, readers))
         if self._truth_publisher.get_subscription_count() < self._wait_for_observers:
             groups += (names.GROUND_TRUTH,)
         return sections, groups
 
-    def _commanders(self, section: str) -> set[str] | None:
-        """Nodes that publish the section's heater commands; None while one has no name.
+    def _commanders(self, section: str) -> set[tuple[int, ...]]:
+        """Return the processes (participants) that publish the section's heater commands.
 
-        The graph is asked again when the number of publishers changes. It can
-        show an endpoint before the name of its node.
+        The graph is asked again when the number of publishers changes.
         """
         count = self._command_subscriptions[section].get_publisher_count()
         cached = self._commanders_at.get(section)
         if cached is None or cached[0] != count:
             seen = self.get_publishers_info_by_topic(names.heater_command(section))
-            if any(e.node_name == _UNKNOWN_NODE for e in seen):
-                return None
-            cached = self._commanders_at[section] = (count, _node_names(seen))
+            cached = self._commanders_at[section] = (count, {_participant(e) for e in seen})
         return cached[1]
 
-    def _read_by(self, group: str, nodes: set[str]) -> bool:
-        """Whether all of ``nodes`` subscribe to ``group`` and its writer has matched them.
+    def _read_by(self, group: str, readers: Counter[tuple[int, ...]]) -> bool:
+        """Whether each process in ``readers`` subscribes to ``group`` that many times.
 
-        The writer's match count alone counts other subscribers (a recorder, the
-        orchestrator) in place of a section's. So: the sections' nodes (those
-        that command them) are among the subscribers the graph shows, and the
-        writer matched every one of those. The graph is asked again only when
-        the match count changed since it last said yes.
+        Its sections' processes are those that publish their commands; the
+        writer must also have matched every subscriber the graph shows. The
+        writer's match count alone would count other subscribers (a recorder,
+        the orchestrator) in place of a section's. Processes, not node names:
+        the graph lost every node name of a process that had destroyed and
+        made again nodes of the same names (the chip's bit-for-bit test).
+        The graph is asked again only when the match count or ``readers`` change.
         """
-        if not nodes:
+        if not readers:
             return False
         publisher = self._group_publisher_of[group]
         count = publisher.get_subscription_count()
-        key = (count, frozenset(nodes))
+        key = (count, frozenset(readers.items()))
         if self._read_at.get(group) == key:
             return True
         seen = self.get_subscriptions_info_by_topic(publisher.topic_name)
-        if count >= len(seen) and nodes <= _node_names(seen):
+        have = Counter(_participant(e) for e in seen)
+        if count >= len(seen) and all(have[p] >= n for p, n in readers.items()):
             self._read_at[group] = key
             return True
         return False

@@ -26,6 +26,7 @@ from photonic_mesh.chip import make_structure
 from photonic_ros import names, qos
 from photonic_ros.runner import make_executor
 import pytest
+import rclpy
 from rclpy.exceptions import InvalidParameterValueException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -263,10 +264,23 @@ def test_lockstep_without_answers_waits_for_the_timeout_and_counts_it(graph):
     assert graph.until(timeouts_reported, timeout_s=3.0)
 
 
-def test_other_readers_of_the_detector_groups_do_not_stand_in_for_a_sections(graph):
+@pytest.fixture
+def other_process():
+    """Yield a node maker on a second context: a participant, as another process has."""
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    nodes = []
+    yield lambda name: nodes.append(Node(name, context=context)) or nodes[-1]
+    for node in nodes:
+        node.destroy_node()
+    context.try_shutdown()
+
+
+def test_other_readers_of_the_detector_groups_do_not_stand_in_for_a_sections(
+        graph, other_process):
     """A recorder or the orchestrator reading a group does not make the chip start early."""
     structure = make_structure('paper')
-    others = graph.add(Node('other_reader', context=graph.context))
+    others = other_process('other_reader')  # its subscriptions need no spinning
     groups = ('gen_r0', 'mzi_c0_r0')
     for group in groups:
         for _ in range(2):  # as many subscriptions as there are sections reading the group
@@ -285,29 +299,6 @@ def test_other_readers_of_the_detector_groups_do_not_stand_in_for_a_sections(gra
     controller.read_chip()
     assert graph.until(lambda: chip.samples_stepped == 5)
     assert chip.lockstep_timeouts == 0
-
-
-def test_a_commander_the_graph_cannot_name_yet_does_not_count_as_a_reader(graph, monkeypatch):
-    """Discovery can show an endpoint before its node's name: the chip asks again later."""
-    structure = make_structure('paper')
-    graph.add(FakeController(graph.context, structure, PAPER_VOLTAGES))
-    chip = graph.chip(chip='paper', lockstep_timeout_s=10.0, startup_timeout_s=60.0,
-                      max_samples=5)
-    graph_info = chip.get_publishers_info_by_topic
-    named = False
-
-    def early_graph(topic):
-        endpoints = graph_info(topic)
-        if not named:
-            for endpoint in endpoints:
-                endpoint.node_name = '_NODE_NAME_UNKNOWN_'
-        return endpoints
-
-    monkeypatch.setattr(chip, 'get_publishers_info_by_topic', early_graph)
-    assert not graph.until(lambda: chip.samples_stepped > 0, timeout_s=1.0)
-    assert chip.unconnected() == ((), ('gen_r0', 'mzi_c0_r0'))
-    named = True
-    assert graph.until(lambda: chip.samples_stepped == 5)
 
 
 def test_lockstep_with_no_expected_sections_steps_without_waiting(graph):
