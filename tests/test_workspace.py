@@ -319,6 +319,22 @@ def test_fastdds_profile_keeps_traffic_local_and_sizes_the_shm_ports(fastdds_shm
     assert min(ports.values()) > min(default_ports.values()), (ports, default_ports)
 
 
+@pytest.mark.ros
+def test_fastdds_profile_sends_the_middlewares_errors_to_stderr(tmp_path, fastdds_shm_cleanup):
+    # The project's profile with one element Fast DDS does not know: it logs a parse error.
+    profile = Path(os.environ['FASTRTPS_DEFAULT_PROFILES_FILE']).read_text()
+    marker = '<type>SHM</type>'
+    assert marker in profile
+    broken = tmp_path / 'profile.xml'
+    broken.write_text(profile.replace(marker, marker + '<not_a_setting>1</not_a_setting>', 1))
+    done = subprocess.run(
+        [sys.executable, '-c', 'import rclpy; rclpy.init(); rclpy.create_node("x"); '
+         'rclpy.shutdown()'], env={**os.environ, 'FASTRTPS_DEFAULT_PROFILES_FILE': str(broken)},
+        capture_output=True, text=True, timeout=60)
+    assert 'not_a_setting' in done.stderr, done.stdout
+    assert done.stdout == ''
+
+
 _KILLED_NODE = """
 import rclpy
 from photonic_interfaces.msg import Photocurrents

@@ -8,6 +8,16 @@
   scripts/env.sh and the test conftest set both; see README "Middleware".
 -->
 <dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
+  <!-- Fast DDS logs to stdout by default: its warnings and errors (a shared-memory
+       port that another starting process was locking) went into the output of
+       `photonic topic echo`. They go to stderr. -->
+  <log>
+    <use_default>FALSE</use_default>
+    <consumer>
+      <class>StdoutErrConsumer</class>
+      <property><name>stderr_threshold</name><value>Log::Kind::Warning</value></property>
+    </consumer>
+  </log>
   <profiles>
     <transport_descriptors>
       <transport_descriptor>
