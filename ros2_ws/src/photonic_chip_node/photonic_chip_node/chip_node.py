@@ -582,25 +582,31 @@ class ChipNode(Node):
         sections = tuple(s for s in self._expected
                          if self._command_subscriptions[s].get_publisher_count() < 1)
         needed: dict[str, Counter[tuple[int, ...]]] = {}  # group -> readers per process
+        unknown: set[str] = set()  # groups of a section whose commander the graph lacks
         for section in self._expected:
             commanders = self._commanders(section) if section not in sections else set()
             for group in self._section_groups[section]:
-                needed.setdefault(group, Counter()).update(commanders)
+                needed.setdefault(group, Counter()).update(commanders or ())
+                if commanders is None:
+                    unknown.add(group)
         groups = tuple(g for g, readers in needed.items() if g in self._group_publisher_of
-                       and not self._read_by(g, readers))
+                       and (g in unknown or not self._read_by(g, readers)))
         if self._truth_publisher.get_subscription_count() < self._wait_for_observers:
             groups += (names.GROUND_TRUTH,)
         return sections, groups
 
-    def _commanders(self, section: str) -> set[tuple[int, ...]]:
+    def _commanders(self, section: str) -> set[tuple[int, ...]] | None:
         """Return the processes (participants) that publish the section's heater commands.
 
-        The graph is asked again when the number of publishers changes.
+        None while the graph shows fewer publishers than the subscription has
+        matched. The graph is asked again when the number matched changes.
         """
         count = self._command_subscriptions[section].get_publisher_count()
         cached = self._commanders_at.get(section)
         if cached is None or cached[0] != count:
             seen = self.get_publishers_info_by_topic(names.heater_command(section))
+            if len(seen) < count:
+                return None
             cached = self._commanders_at[section] = (count, {_participant(e) for e in seen})
         return cached[1]
 

@@ -301,6 +301,22 @@ def test_other_readers_of_the_detector_groups_do_not_stand_in_for_a_sections(
     assert chip.lockstep_timeouts == 0
 
 
+def test_a_commander_the_graph_does_not_show_yet_is_waited_for(graph, monkeypatch):
+    """The subscription can match a publisher before the graph lists it: ask again later."""
+    structure = make_structure('paper')
+    graph.add(FakeController(graph.context, structure, PAPER_VOLTAGES))
+    chip = graph.chip(chip='paper', lockstep_timeout_s=10.0, startup_timeout_s=60.0,
+                      max_samples=5)
+    graph_info = chip.get_publishers_info_by_topic
+    listed = False
+    monkeypatch.setattr(chip, 'get_publishers_info_by_topic',
+                        lambda topic: graph_info(topic) if listed else [])
+    assert not graph.until(lambda: chip.samples_stepped > 0, timeout_s=1.0)
+    assert chip.unconnected() == ((), ('gen_r0', 'mzi_c0_r0'))
+    listed = True
+    assert graph.until(lambda: chip.samples_stepped == 5)
+
+
 def test_lockstep_with_no_expected_sections_steps_without_waiting(graph):
     chip = graph.chip(chip='paper', expected_sections=[], startup_timeout_s=0.5,
                       lockstep_timeout_s=60.0, max_samples=50)
