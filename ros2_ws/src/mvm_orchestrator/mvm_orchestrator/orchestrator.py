@@ -715,7 +715,6 @@ class Orchestrator(Node):
         procedure = Characteriser(self.structure, float(self._param('power_per_2pi_w')),
                                   float(self._param('heater_p_max_w')), rng,
                                   points).procedure(passes)
-        heaters = [h for h in self.structure.heater_ids]
         held: dict[str, float] = {}
         answer: np.ndarray | None = None
         first = last = -1
@@ -729,7 +728,8 @@ class Orchestrator(Node):
                 await self._set_input_vector(step.vector)
                 answer = None
                 continue
-            wanted = {h: float(w) for h, w in zip(heaters, step.powers_w) if h in sections}
+            wanted = {h: float(w) for h, w in zip(self.structure.heater_ids, step.powers_w)
+                      if h in sections}
             changed = {h: w for h, w in wanted.items() if held.get(h) != w}
             after = await self._set_powers(changed) if changed else self.monitor.latest_sample
             held.update(changed)
@@ -1017,15 +1017,12 @@ class Orchestrator(Node):
             return response
         finally:
             self._busy = ''
-        aligned = verified.amplitude_errors
-        u = programmed.unitary / np.linalg.norm(programmed.unitary) * np.sqrt(n)
-        measured = (np.abs(u) + aligned) * np.exp(1j * (np.angle(u) + verified.phase_errors))
         response.success = True
         response.probes = verified.n_probes
         response.fidelity = fidelity(programmed.unitary, with_phases)
         response.fidelity_free_output_phases = verified.fidelity
-        response.measured_real = [float(v) for v in measured.real.ravel()]
-        response.measured_imag = [float(v) for v in measured.imag.ravel()]
+        response.measured_real = [float(v) for v in verified.aligned.real.ravel()]
+        response.measured_imag = [float(v) for v in verified.aligned.imag.ravel()]
         response.amplitude_errors = [float(v) for v in verified.amplitude_errors.ravel()]
         response.phase_errors = [float(v) for v in verified.phase_errors.ravel()]
         response.first_sample, response.last_sample = int(first), int(last)

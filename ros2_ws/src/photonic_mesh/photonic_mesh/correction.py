@@ -25,7 +25,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import least_squares
 
 from .mesh import MeshLayout, MeshPhases, decompose, propagate
-from .programming import ProgrammingPlan, SectionTarget, section_ids
+from .programming import brightest_reading, ProgrammingPlan, SectionTarget, section_ids
 from .validation import check_unitary, check_vector
 
 FloatArray = NDArray[np.float64]
@@ -236,6 +236,4 @@ def plan_device_targets(phases: MeshPhases, model: PassiveModel,
         SectionTarget(section_id, float(np.clip(pr, 0.0, 1.0)), 1 if d >= 0 else -1, float(abs(d)))
         for section_id, pr, d in zip(section_ids(phases), prs, derivatives))
     fields = propagate(phases, vector, model.coupler_errors, model.arm_transmission)
-    brightest = float(max(np.max(np.abs(f) ** 2) for f in (vector, fields.b2, fields.c1,
-                                                           fields.c2)))
-    return ProgrammingPlan(vector, targets, brightest)
+    return ProgrammingPlan(vector, targets, brightest_reading(vector, fields))

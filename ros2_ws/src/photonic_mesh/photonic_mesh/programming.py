@@ -24,7 +24,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import minimize
 
-from .mesh import MeshPhases, propagate
+from .mesh import MeshFields, MeshPhases, propagate
 from .mzi import section_response
 from .validation import check_vector
 
@@ -86,7 +86,11 @@ def brightest_fraction(phases: MeshPhases, vector: ArrayLike) -> float:
     """Largest fraction of the input power on any waveguide a detector reads."""
     unit = check_vector(vector, phases.layout.n_modes, 'calibration vector')
     unit = unit / np.linalg.norm(unit)
-    fields = propagate(phases, unit)
+    return brightest_reading(unit, propagate(phases, unit))
+
+
+def brightest_reading(unit: NDArray[np.complex128], fields: MeshFields) -> float:
+    """Largest power on a detector (input, B2, C1, C2) for a unit input and its fields."""
     return float(max(np.max(np.abs(f) ** 2) for f in (unit, fields.b2, fields.c1, fields.c2)))
 
 

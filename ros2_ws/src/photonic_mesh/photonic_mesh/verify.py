@@ -37,6 +37,9 @@ class Verification:
 
     measured: ComplexArray
     fidelity: float
+    # The measured matrix normalised to ||V|| = sqrt(N), its output phases
+    # aligned with the target's (the best diagonal).
+    aligned: ComplexArray
     # Per element: |M| - |U| (both normalised to unit Frobenius norm / sqrt(N)),
     # and the phase error after the best output phases (rad).
     amplitude_errors: FloatArray
@@ -149,6 +152,6 @@ def compare(target: ArrayLike, measured: ArrayLike, n_probes: int) -> Verificati
     rows = np.exp(-1j * np.angle(np.sum(m_n * u_n.conj(), axis=1)))
     aligned = rows[:, None] * m_n
     return Verification(
-        measured=m, fidelity=fidelity_free_output_phases(u, m),
+        measured=m, fidelity=fidelity_free_output_phases(u, m), aligned=aligned,
         amplitude_errors=np.abs(aligned) - np.abs(u_n),
         phase_errors=np.angle(aligned * u_n.conj()), n_probes=n_probes)
