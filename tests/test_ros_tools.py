@@ -272,7 +272,7 @@ BAD_INPUT = {
     'unknown-service': (['service', 'call', '/no/such/service', 'std_srvs/srv/SetBool',
                          '--timeout', '2'], 1, 'service /no/such/service is not available'),
     'wrong-service-type': (['service', 'call', '/mesh/gen_r0_psi/set_target',
-                            'std_srvs/srv/SetBool', '--timeout', '3'], 1,
+                            'std_srvs/srv/SetBool', '--timeout', '60'], 1,
                            'has type photonic_interfaces/srv/SetTarget'),
     'unknown-node': (['param', 'get', '/no_such_node', 'x', '--timeout', '2'], 1,
                      'node /no_such_node not found'),

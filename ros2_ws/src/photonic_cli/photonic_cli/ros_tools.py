@@ -130,18 +130,30 @@ class _Session:
         return last[0]
 
     def call(self, service_type: Any, name: str, request: Any, timeout_s: float,
-             missing: Callable[[], str] | None = None, read_only: bool = False) -> Any:
+             missing: Callable[[], str] | None = None, read_only: bool = False,
+             refused: Callable[[], str | None] | None = None) -> Any:
         """Call a service: wait for it and for the answer, each within ``timeout_s``.
 
-        A ``read_only`` request is sent again every RESEND_S until an answer
+        ``refused()``, polled while waiting for the service, names a reason to
+        give up at once (a server of another type is never ready, so waiting
+        out the timeout would only delay the answer). A ``read_only`` request is sent again every RESEND_S until an answer
         comes: right after a client appears, its request or the answer can be
         lost while the endpoints still match (a CI run lost a get_state so).
         """
         client = self.node.create_client(service_type, name)
         try:
-            if not self.wait(client.service_is_ready, timeout_s):
+            reason: list[str] = []
+
+            def ready_or_refused() -> bool:
+                if client.service_is_ready():
+                    return True
+                reason.extend(filter(None, [refused() if refused else None]))
+                return bool(reason)
+            if not self.wait(ready_or_refused, timeout_s):
                 raise ToolError(missing() if missing else
                                 f'service {name} is not available (waited {timeout_s:g} s)')
+            if reason:
+                raise ToolError(reason[0])
             deadline = time.monotonic() + timeout_s
             step = RESEND_S if read_only else timeout_s
             futures = []
@@ -432,14 +444,18 @@ def service_call(args: argparse.Namespace) -> int:
     name = _full_name(args.service, service=True)
     with _Session() as session:
 
-        def missing() -> str:
+        def other_type() -> str | None:
             found = dict(session.node.get_service_names_and_types()).get(name, [])
             others = [t for t in found if t != args.service_type]  # ours is in the graph too
             if others:  # a client of another type never sees the server
                 return f'service {name} has type {", ".join(others)}, not {args.service_type}'
-            return (f'service {name} is not available (waited {args.timeout:g} s; '
-                    'photonic service list shows the services)')
-        response = session.call(service_type, name, request, args.timeout, missing)
+            return None
+
+        def missing() -> str:
+            return other_type() or (f'service {name} is not available (waited '
+                                    f'{args.timeout:g} s; photonic service list shows the services)')
+        response = session.call(service_type, name, request, args.timeout, missing,
+                                refused=other_type)
     _print_lines([to_yaml(response).rstrip('\n')])
     return 0
 
