@@ -1,0 +1,94 @@
+"""The bring-up over the graph: the core's ``Characteriser.procedure`` run step by step.
+
+Each ``Read`` step sets, with ``set_power``, the held sections' powers that
+changed, waits until the sections report them, skips one sample and answers
+with the mean of every detector, dark subtracted; ``SetInput`` applies the
+input. The model found is published, latched, as a ``PassiveModel`` message.
+No rclpy: the driver runs on a ``GraphClient``.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+from photonic_interfaces.msg import PassiveModel as PassiveModelMsg
+from photonic_interfaces.srv import Characterise
+from photonic_mesh.characterisation import Characterisation, Characteriser, SetInput
+from photonic_mesh.correction import PassiveModel
+
+from .errors import OrchestratorError
+
+if TYPE_CHECKING:
+    from .graph import GraphClient
+
+
+async def characterise(graph: GraphClient, passes: int, points: int, samples: int
+                       ) -> tuple[Characterisation, int, int]:
+    """Run the bring-up procedure through the graph; the model and its first and last sample.
+
+    Every section holds (the screen's too); each step sets the powers that
+    changed, waits until the sections report them, skips one sample, and
+    averages ``samples`` readings of every detector, dark subtracted.
+    """
+    structure = graph.structure
+    if structure.input_stage != 'modulators':
+        raise OrchestratorError('characterise needs a chip with input modulators (a mesh '
+                                'chip)')
+    if not graph.param('characterisation'):
+        raise OrchestratorError('the orchestrator reads only the output detectors: start '
+                                'it with the parameter characterisation: true')
+    await graph.ensure_dark()
+    dark = graph.monitor.dark_all()
+    sections = graph.mesh_sections + graph.screen
+    await graph.set_active(sections, False)
+    rng = np.random.default_rng(int(graph.param('seed')))
+    procedure = Characteriser(structure, float(graph.param('power_per_2pi_w')),
+                              float(graph.param('heater_p_max_w')), rng,
+                              points).procedure(passes)
+    held: dict[str, float] = {}
+    answer: np.ndarray | None = None
+    first = last = -1
+    while True:
+        try:
+            step = procedure.send(answer)
+        except StopIteration as done:
+            found: Characterisation = done.value
+            break
+        if isinstance(step, SetInput):
+            await graph.set_input_vector(step.vector)
+            answer = None
+            continue
+        wanted = {h: float(w) for h, w in zip(structure.heater_ids, step.powers_w)
+                  if h in sections}
+        changed = {h: w for h, w in wanted.items() if held.get(h) != w}
+        after = await graph.set_powers(changed) if changed else graph.monitor.latest_sample
+        held.update(changed)
+        reading = await graph.samples(samples, after=after + 1)
+        first = reading.first_sample if first < 0 else first
+        last = reading.last_sample
+        answer = reading.detectors_a - dark
+    return found, first, last
+
+
+def passive_model_message(model: PassiveModel, first: int, last: int) -> PassiveModelMsg:
+    """Build the ``passive_model`` message of a measured mesh (the caller stamps it)."""
+    message = PassiveModelMsg(site_ids=[s.name for s in model.layout.sites],
+                              first_sample=first, last_sample=last)
+    message.coupler_errors_rad = [float(v) for v in model.coupler_errors.ravel()]
+    message.arm_transmission = [float(v) for v in model.arm_transmission.ravel()]
+    message.detector_gain = [float(v) for v in model.detector_gain.ravel()]
+    return message
+
+
+def fill_characterise_response(response: Characterise.Response, found: Characterisation,
+                               first: int, last: int) -> None:
+    """Fill a successful characterise response and its message."""
+    errors = found.model.coupler_errors
+    response.success = True
+    response.samples_used = max(0, last - first + 1)
+    response.first_sample, response.last_sample = max(first, 0), max(last, 0)
+    response.message = (f'characterised {len(found.model.layout.sites)} MZIs in '
+                        f'{response.samples_used} samples: coupler errors '
+                        f'{1e3 * np.sqrt(np.mean(errors ** 2)):.1f} mrad rms; later programs '
+                        'plan for the measured mesh')

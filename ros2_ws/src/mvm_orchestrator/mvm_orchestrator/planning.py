@@ -1,0 +1,110 @@
+"""What a program is: goal and input checks, the plan of every section, the programmed state.
+
+No rclpy: the node hands ``Planner`` its goals and inputs as they arrive and
+keeps the ``Programmed`` it builds after a successful lock.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from photonic_mesh.chip import ChipStructure
+from photonic_mesh.correction import fit_phases, PassiveModel, plan_device_targets
+from photonic_mesh.mesh import decompose, MeshPhases
+from photonic_mesh.mvm import (estimated_unitary, generator_setting, generator_vector,
+                               PAPER_CALIBRATION)
+from photonic_mesh.programming import choose_calibration_vector, plan_targets, ProgrammingPlan
+from photonic_mesh.validation import check_unitary, check_vector
+
+PSI = 'gen_r0_psi'
+
+
+@dataclass
+class Programmed:
+    """What the mesh is programmed to (kept only after a successful lock)."""
+
+    unitary: np.ndarray
+    phases: MeshPhases
+    plan: ProgrammingPlan
+    receiver_offsets: np.ndarray
+    locked_sample: int
+    screen_targets: dict[str, tuple[float, int]]
+    calibration_sample: int
+
+
+def input_targets(structure: ChipStructure, plan: ProgrammingPlan
+                  ) -> dict[str, tuple[float, int]]:
+    """Every section's (target PR, slope) of ``plan``; psi's too on the paper chip."""
+    targets = {t.section_id: (t.target_pr, t.slope) for t in plan.targets}
+    if structure.input_stage == 'generator':
+        targets[PSI] = PAPER_CALIBRATION
+    return targets
+
+
+class Planner:
+    """Checks goals and inputs for one chip and plans its programs."""
+
+    def __init__(self, structure: ChipStructure, chip_kind: str) -> None:
+        self.structure = structure
+        self.chip_kind = chip_kind
+        self.n_modes = structure.layout.n_modes
+        self.planned_on: PassiveModel | None = None   # the model the last plan used
+
+    def validate_goal(self, goal: Any) -> tuple[np.ndarray, str]:
+        """Check a programming goal; returns the matrix and topology or raises ValueError."""
+        n = int(goal.n_modes)
+        if n != self.n_modes:
+            raise ValueError(f'n_modes is {n}, the chip has {self.n_modes} modes '
+                             f'({self.chip_kind} chip)')
+        topology = goal.topology or self.structure.layout.topology
+        if topology not in ('clements', 'reck'):
+            raise ValueError(f'unknown topology {topology!r}: allowed are clements, reck')
+        if topology != self.structure.layout.topology:
+            raise ValueError(f'the chip is a {self.structure.layout.topology} mesh; it cannot '
+                             f'implement a {topology} decomposition')
+        real, imag = np.asarray(goal.unitary_real, float), np.asarray(goal.unitary_imag, float)
+        if real.size != n * n or imag.size != n * n:
+            raise ValueError(f'unitary_real and unitary_imag need {n * n} values each '
+                             f'(row-major {n} x {n}), got {real.size} and {imag.size}')
+        matrix = (real + 1j * imag).reshape(n, n)
+        return check_unitary(matrix, atol=1e-6, name='target matrix'), topology
+
+    def plan(self, unitary: np.ndarray, topology: str, seed: int,
+             passive: PassiveModel | None) -> tuple[MeshPhases, ProgrammingPlan]:
+        """Decompose and plan every section's target for the calibration vector.
+
+        With a measured mesh (``passive``, from a bring-up) the phases are
+        fitted to it and the targets are what its detectors read there.
+        """
+        if self.structure.input_stage == 'generator':
+            phases = decompose(unitary, topology)
+            return phases, plan_targets(phases, generator_vector(*PAPER_CALIBRATION))
+        rng = np.random.default_rng(seed)
+        passive = passive if topology == self.structure.layout.topology else None
+        self.planned_on = passive
+        if passive is None:
+            phases = decompose(unitary, topology)
+            return phases, plan_targets(phases, choose_calibration_vector(phases, rng).vector)
+        phases = fit_phases(unitary, passive, topology).phases
+        vector = choose_calibration_vector(phases, rng).vector
+        return phases, plan_device_targets(phases, passive, vector)
+
+    def check_vector(self, real: Any, imag: Any) -> np.ndarray:
+        """Check a product's input vector and return it; ValueError says what is wrong."""
+        real, imag = np.asarray(real, float), np.asarray(imag, float)
+        if real.size != imag.size:
+            raise ValueError(f'input_real has {real.size} values, input_imag {imag.size}')
+        if real.size != self.n_modes:
+            raise ValueError(f'the input vector has {real.size} values; the chip has '
+                             f'{self.n_modes} modes')
+        vector = check_vector(real + 1j * imag, self.n_modes, 'input vector')
+        if self.structure.input_stage == 'generator':
+            generator_setting(vector)
+        return vector
+
+    def estimate_unitary(self, plan: ProgrammingPlan, prs: dict[str, float]) -> np.ndarray:
+        """Estimate the mesh (no screen) from the sections' measured PRs."""
+        slopes = {t.section_id: t.slope for t in plan.targets}
+        return estimated_unitary(self.structure.layout, plan.calibration_vector, prs, slopes)

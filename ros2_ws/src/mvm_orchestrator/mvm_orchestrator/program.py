@@ -1,0 +1,118 @@
+"""The program action's work over the graph: lock, calibrate, lock the screen, verify.
+
+``program_mesh`` runs a planned unitary onto the mesh and returns what the
+action reports; the node keeps the goal handling (claim, feedback, cancel
+and preemption). No rclpy: the procedure drives a ``GraphClient``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable, TYPE_CHECKING
+
+import numpy as np
+from photonic_interfaces.action import ProgramMesh
+from photonic_mesh.mesh import MeshPhases
+from photonic_mesh.metrics import fidelity, fidelity_free_output_phases
+from photonic_mesh.mvm import with_output_phases
+from photonic_mesh.programming import ProgrammingPlan
+from photonic_mesh.verify import Verification
+
+from .calibration import calibrate_receivers, lock_screen
+from .planning import Planner, Programmed
+from .verification import verify_mesh
+
+if TYPE_CHECKING:
+    from .graph import GraphClient
+
+
+@dataclass(frozen=True)
+class ProgramOutcome:
+    """A successful program: the programmed state and what the result reports."""
+
+    programmed: Programmed
+    samples_to_lock: int
+    estimated_fidelity: float
+    estimated_fidelity_free_output_phases: float
+    verified: Verification | None
+
+
+async def program_mesh(graph: GraphClient, planner: Planner, unitary: np.ndarray,
+                       phases: MeshPhases, plan: ProgrammingPlan, timeout_s: float,
+                       goal: object, on_slice: Callable[[], None]) -> ProgramOutcome:
+    """Lock ``plan``, calibrate the receivers, lock the screen and verify (mesh chips).
+
+    ``on_slice`` publishes the feedback while the mesh locks.
+    """
+    graph.changed_at = -1  # a chip started again counts from 0
+    # A large graph's chip starts only once every section and observer is
+    # connected, which can take minutes.
+    await graph.until(lambda: graph.monitor.latest_sample >= 0, timeout_s,
+                      'waiting for the chip to publish', goal)
+    await graph.ensure_dark()
+    await graph.set_laser_for(plan)
+    start = graph.monitor.latest_sample
+    locked = await graph.lock(plan, timeout_s, goal, on_slice)
+    on_slice()
+    samples_to_lock = max(0, locked - start)
+    mesh = planner.estimate_unitary(plan, {s: graph.monitor.pr_mean(s)
+                                           for s in graph.mesh_sections})
+    offsets, calibrated = await calibrate_receivers(graph, phases, plan, planner.planned_on,
+                                                    goal)
+    screen: dict[str, tuple[float, int]] = {}
+    if graph.screen:
+        screen, chi = await lock_screen(graph, unitary, plan, offsets, goal)
+        mesh = with_output_phases(mesh, plan.calibration_vector, chi)
+    verified = None
+    if graph.structure.input_stage == 'modulators':
+        verified, _, _ = await verify_mesh(graph, unitary, int(graph.param('verify_probes')),
+                                           int(graph.param('verify_samples')), goal)
+        mesh = (with_output_phases(verified.measured, plan.calibration_vector, chi)
+                if screen else verified.measured)
+        await graph.lock(plan, timeout_s, goal, screen=screen)
+    estimate = fidelity(unitary, mesh), fidelity_free_output_phases(unitary, mesh)
+    programmed = Programmed(unitary, phases, plan, offsets, graph.monitor.latest_sample,
+                            screen, calibrated)
+    return ProgramOutcome(programmed, samples_to_lock, *estimate, verified)
+
+
+def fill_program_result(result: ProgramMesh.Result, outcome: ProgramOutcome,
+                        sample_period_s: float, receiver_ids: tuple[str, ...],
+                        n_sections: int) -> None:
+    """Fill a successful program result and its message."""
+    verified, programmed = outcome.verified, outcome.programmed
+    screen = programmed.screen_targets
+    result.success = True
+    result.samples_to_lock = outcome.samples_to_lock
+    result.time_to_lock_s = outcome.samples_to_lock * sample_period_s
+    result.estimated_fidelity = outcome.estimated_fidelity
+    result.estimated_fidelity_free_output_phases = outcome.estimated_fidelity_free_output_phases
+    if verified is not None:
+        result.verify_probes = verified.n_probes
+        result.amplitude_rmse = float(np.sqrt(np.mean(verified.amplitude_errors ** 2)))
+        result.phase_rmse_rad = float(np.sqrt(np.mean(verified.phase_errors ** 2)))
+    result.receiver_ids = list(receiver_ids)
+    result.receiver_offsets_rad = [float(v) for v in programmed.receiver_offsets]
+    result.calibration_sample = programmed.calibration_sample
+    screen_text = f', then the output screen ({len(screen)} loops)' if screen else ''
+    how = (f'measured with {verified.n_probes} probes' if verified is not None
+           else 'estimated from the sections')
+    result.message = (f'locked {n_sections} sections in '
+                      f'{outcome.samples_to_lock} samples{screen_text}; fidelity {how} '
+                      f'{outcome.estimated_fidelity:.6f} '
+                      f'({outcome.estimated_fidelity_free_output_phases:.6f} with output '
+                      'phases free)')
+
+
+def fill_plan(result: ProgramMesh.Result, plan: ProgrammingPlan,
+              programmed: Programmed | None) -> None:
+    """Fill the plan's part of a program result (every outcome reports it)."""
+    result.calibration_real = [float(v) for v in np.real(plan.calibration_vector)]
+    result.calibration_imag = [float(v) for v in np.imag(plan.calibration_vector)]
+    result.min_observability = plan.min_observability
+    targets = {t.section_id: (t.target_pr, t.slope) for t in plan.targets}
+    if programmed is not None:
+        targets.update(programmed.screen_targets)
+    result.section_ids = list(targets)
+    result.target_prs = [pr for pr, _ in targets.values()]
+    result.slopes = [slope for _, slope in targets.values()]

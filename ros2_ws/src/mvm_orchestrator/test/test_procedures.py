@@ -1,0 +1,118 @@
+"""The orchestrator's procedures without ROS: the bring-up driver on a simulated chip, the planner.
+
+A stand-in for ``GraphClient`` answers from the core's ``Chip``, so these run
+with asyncio alone; the graph tests (tests/test_orchestrator.py) cover the
+same procedures through the real services.
+"""
+
+import asyncio
+import subprocess
+import sys
+from types import SimpleNamespace
+
+import numpy as np
+from photonic_mesh.chip import Chip, make_structure
+from photonic_mesh.profiles import IDEAL
+import pytest
+
+from mvm_orchestrator.bringup import characterise
+from mvm_orchestrator.errors import OrchestratorError
+from mvm_orchestrator.monitor import Reading
+from mvm_orchestrator.planning import Planner
+
+DT = 1e-3
+
+
+class ChipGraph:
+    """The part of ``GraphClient`` the bring-up uses, answered by a simulated chip."""
+
+    def __init__(self, chip: Chip) -> None:
+        self.chip = chip
+        self.structure = chip.structure
+        self.screen = self.structure.screen_section_ids
+        self.mesh_sections = tuple(self.structure.section_ids)  # no psi on a mesh chip
+        self.powers = dict.fromkeys(self.structure.heater_ids, 0.0)
+        self.sent: list[dict[str, float]] = []
+        self.sample = 0
+        chip.laser_on = False
+        dark = np.mean([self._step() for _ in range(4)], axis=0)
+        chip.laser_on = True
+        self.monitor = SimpleNamespace(dark_all=lambda: dark, latest_sample=-1)
+        self._params = {'characterisation': True, 'seed': 3,
+                        'power_per_2pi_w': chip.profile.power_per_2pi_w,
+                        'heater_p_max_w': chip.profile.heater_p_max_w}
+
+    def _step(self) -> np.ndarray:
+        volts = self.chip.heater_voltages_for_powers(list(self.powers.values()))
+        self.sample += 1
+        return self.chip.step(volts, DT)[:self.structure.n_transparent]
+
+    def param(self, name: str) -> object:
+        return self._params[name]
+
+    async def ensure_dark(self) -> None:
+        pass
+
+    async def set_active(self, sections: tuple[str, ...], active: bool) -> None:
+        assert not active
+
+    async def set_input_vector(self, vector: np.ndarray) -> tuple[np.ndarray, int]:
+        return self.chip.set_input_vector(vector), self.sample
+
+    async def set_powers(self, powers: dict[str, float]) -> int:
+        self.sent.append(dict(powers))
+        self.powers.update(powers)
+        return self.sample
+
+    async def samples(self, count: int, after: int | None = None) -> Reading:
+        first = self.sample
+        detectors = np.mean([self._step() for _ in range(count)], axis=0)
+        return Reading(np.zeros(0), np.zeros((4, 0)), first, self.sample - 1, count, detectors)
+
+
+@pytest.fixture
+def chip():
+    profile = IDEAL.with_changes(coupler_error_rad=0.01, arm_imbalance_db=0.05,
+                                 responsivity_spread=0.002)
+    return Chip.mesh(4, 'clements', profile, np.random.default_rng(7))
+
+
+def test_bring_up_driver_finds_a_noiseless_chips_couplers(chip):
+    graph = ChipGraph(chip)
+    found, first, last = asyncio.run(characterise(graph, passes=1, points=13, samples=1))
+    truth = chip.passive_truth().coupler_errors
+    assert np.allclose(found.model.coupler_errors, truth, atol=1e-6)
+    assert 0 <= first < last < graph.sample
+    # Every step sends only the powers that changed, and only to held sections.
+    held = set(graph.mesh_sections + graph.screen)
+    assert all(step and set(step) <= held for step in graph.sent)
+
+
+def test_bring_up_needs_the_characterisation_parameter(chip):
+    graph = ChipGraph(chip)
+    graph._params['characterisation'] = False
+    with pytest.raises(OrchestratorError, match='characterisation: true'):
+        asyncio.run(characterise(graph, 1, 13, 1))
+
+
+@pytest.mark.parametrize('change, message', [
+    ({'n_modes': 3}, 'the chip has 4 modes'),
+    ({'topology': 'diagonal'}, 'unknown topology'),
+    ({'topology': 'reck'}, 'cannot implement a reck decomposition'),
+    ({'unitary_real': [1.0]}, 'need 16 values each'),
+], ids=['modes', 'unknown-topology', 'other-topology', 'size'])
+def test_planner_refuses_bad_goals(change, message):
+    planner = Planner(make_structure('mesh', 4, 'clements'), 'mesh')
+    goal = {'n_modes': 4, 'topology': '', 'unitary_real': np.eye(4).ravel(),
+            'unitary_imag': np.zeros(16), **change}
+    with pytest.raises(ValueError, match=message):
+        planner.validate_goal(SimpleNamespace(**goal))
+
+
+def test_procedures_do_not_import_rclpy():
+    modules = ('bringup', 'calibration', 'planning', 'products', 'program', 'verification')
+    code = ''.join(f'import mvm_orchestrator.{m}; ' for m in modules)
+    code += "import sys; print('rclpy' in sys.modules)"
+    check = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
+                           timeout=120)
+    assert check.stdout.strip() == 'False', check.stderr
