@@ -9,7 +9,8 @@ and prints the table (``make demo``). ``ros2 launch`` is not on the wheel route;
 full install the same config can be started with the launch file.
 
 The thin wheel-route equivalents of ros2cli live beside it: ``run``, ``topic``,
-``service``, ``param``, ``lifecycle`` (ros_tools.py) and ``bag`` (bag_tools.py).
+``service``, ``param``, ``lifecycle`` (parsers in ros_tools.py) and ``bag``
+(parsers in bag_tools.py).
 """
 
 from __future__ import annotations

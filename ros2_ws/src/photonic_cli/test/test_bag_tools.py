@@ -30,7 +30,7 @@ from rosgraph_msgs.msg import Clock
 from std_msgs.msg import String
 import yaml
 
-from photonic_cli import bag_tools
+from photonic_cli import bag_lockstep, bag_play, bag_qos, bag_reader, bag_tools
 from photonic_interfaces.msg import HeaterCommand, Photocurrents
 from photonic_ros import qos
 from photonic_ros.bag import BagWriter
@@ -165,7 +165,7 @@ def test_info_lists_what_was_written(tmp_path, capfd):
     bag = write_bag(tmp_path / 'run', topics, messages)
     before = snapshot(bag)
 
-    info = bag_tools.open_bag(bag)
+    info = bag_reader.open_bag(bag)
     expected = {'/chip/mzi_c0_r0/photocurrents': 30, '/mesh/fake_a/heater_command': 10,
                 '/orchestrator/note': 1, '/unused': 0}
     assert {t.name: t.count for t in info.topics} == expected == rosbags_counts(bag)
@@ -185,7 +185,7 @@ def test_info_lists_what_was_written(tmp_path, capfd):
     assert ('Topic: /mesh/fake_a/heater_command | Type: photonic_interfaces/msg/HeaterCommand'
             ' | Count: 10 | Serialization Format: cdr') in out
     # A bare .mcap file gives the same counts.
-    bare = bag_tools.open_bag(bag / 'run_0.mcap')
+    bare = bag_reader.open_bag(bag / 'run_0.mcap')
     assert {t.name: t.count for t in bare.topics} == expected
     assert snapshot(bag) == before
 
@@ -258,7 +258,7 @@ def test_record_stops_after_its_duration(tmp_path, ros_context):
     assert bag_tools.main(['record', '/bag_tools/nobody', '-o', str(bag),
                            '--duration', '0.5']) == 0
     assert time.monotonic() - started >= 0.5
-    info = bag_tools.open_bag(bag)  # complete: a summary and a final metadata.yaml
+    info = bag_reader.open_bag(bag)  # complete: a summary and a final metadata.yaml
     assert info.message_count == 0 and info.topics == ()
     assert signal.getsignal(signal.SIGINT) is handler  # restored
 
@@ -352,8 +352,8 @@ def test_play_publishes_every_message_in_order_with_the_recorded_qos(tmp_path, r
         '/play/commands': (HeaterCommand, reliable),
         '/play/config': (String, latched),
         '/play/fast': (String, BEST_EFFORT)})
-    player = Background(bag_tools.play, parse(['play', str(bag), '--rate', '10',
-                                               '--wait-for-subscribers']))
+    player = Background(bag_play.play, parse(['play', str(bag), '--rate', '10',
+                                              '--wait-for-subscribers']))
     try:
         reliable_topics = ('/play/photocurrents', '/play/commands', '/play/config')
         assert spin_until(listener.executor, lambda: player.done and (player.error or all(
@@ -384,9 +384,9 @@ def test_play_chosen_topics_of_a_bare_mcap_file(tmp_path, ros_context, spin_unti
     bag = tmp_path / 'bare'
     written = play_bag(bag)
     listener = Listener(ros_context, {'/play/commands': (HeaterCommand, qos.LOCKSTEP)})
-    player = Background(bag_tools.play, parse(['play', str(bag / 'bare_0.mcap'), '--rate',
-                                               '20', '--topics', '/play/commands',
-                                               '--wait-for-subscribers']))
+    player = Background(bag_play.play, parse(['play', str(bag / 'bare_0.mcap'), '--rate',
+                                              '20', '--topics', '/play/commands',
+                                              '--wait-for-subscribers']))
     try:
         assert spin_until(listener.executor, lambda: player.done and (player.error or len(
             listener.received['/play/commands']) == len(written['/play/commands'])), 30.0), \
@@ -527,7 +527,7 @@ def test_lockstep_play_waits_for_every_answer_before_the_next_sample(tmp_path, r
     lockstep_bag(bag, samples)
     before = snapshot(bag)
     sections = FakeSections(ros_context)
-    player = play_into(ros_context, spin_until, sections, bag_tools.play,
+    player = play_into(ros_context, spin_until, sections, bag_play.play,
                        parse(['play', str(bag), '--lockstep', '--deadline', '5']))
     report = player.result
     # /clock and both groups, one sample at a time; answers and others not played.
@@ -565,7 +565,7 @@ def test_lockstep_play_does_not_await_answers_to_a_sample_missing_an_input(
     bag = tmp_path / 'lost'
     lockstep_bag(bag, 8, lost=(4,))  # the sections read gen_r0: they cannot answer sample 4
     sections = FakeSections(ros_context)
-    player = play_into(ros_context, spin_until, sections, bag_tools.play,
+    player = play_into(ros_context, spin_until, sections, bag_play.play,
                        parse(['play', str(bag), '--lockstep', '--deadline', '5']))
     assert (player.result.samples, player.result.incomplete_samples) == (8, 1)
     assert sections.readings('mzi_c0_r0') == list(range(8))
@@ -589,19 +589,19 @@ def test_lockstep_play_needs_answer_topics(tmp_path, capfd):
     assert bag_tools.main(['play', str(bag), '--lockstep']) == 1
     assert capfd.readouterr().err == (
         f'photonic bag play: error: {bag} holds no answer topic matching '
-        f"'{bag_tools.DEFAULT_ANSWER_REGEX}': name the topics that answer each sample with "
+        f"'{bag_lockstep.DEFAULT_ANSWER_REGEX}': name the topics that answer each sample with "
         '--answer-topics\n')
 
 
 def test_lockstep_samples_group_by_sample_clock_and_recording_order(tmp_path):
     bag = tmp_path / 'groups'
     lockstep_bag(bag, 10)
-    info = bag_tools.open_bag(bag)
+    info = bag_reader.open_bag(bag)
     played = ['/clock', '/chip/note', '/chip/gen_r0/photocurrents',
               '/chip/mzi_c0_r0/photocurrents']
     answers = [f'/mesh/{s}/heater_command' for s in SECTIONS]
-    classes = {t: bag_tools.message_class(info.topic(t).type_name) for t in played + answers}
-    samples = bag_tools.lockstep_samples(info, played, answers, classes)
+    classes = {t: bag_qos.message_class(info.topic(t).type_name) for t in played + answers}
+    samples = bag_lockstep.lockstep_samples(info, played, answers, classes)
     assert [s.sample for s in samples] == list(range(10))
     assert all(s.answers == set(answers) for s in samples)
     topics = [[topic for topic, _, _ in s.messages] for s in samples]
@@ -787,7 +787,7 @@ def test_reindex_makes_a_truncated_bag_readable(tmp_path, capfd):
     assert bag_tools.main(['reindex', str(bag)]) == 0
     out = capfd.readouterr().out
     assert 'was unfinished' in out
-    info = bag_tools.open_bag(bag)
+    info = bag_reader.open_bag(bag)
     assert 0 < info.message_count <= 20
     assert {t.name: t.count for t in info.topics} == rosbags_counts(bag)
 

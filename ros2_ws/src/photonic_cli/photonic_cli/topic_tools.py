@@ -1,0 +1,174 @@
+"""
+``photonic topic list|echo|hz``: the topics of the graph, as ``ros2 topic`` shows them.
+
+``echo`` and ``hz`` subscribe with a QoS that matches the publishers (as
+ros2cli's ``choose_qos``) unless ``--qos-*`` say otherwise.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+from typing import Any
+
+from .session import (cli_command, full_name, name_lines, print_lines, Session,
+                      silence_stdout, ToolError)
+
+
+@cli_command
+def topic_list(args: argparse.Namespace) -> int:
+    """``photonic topic list [-t]``."""
+    with Session() as session:
+        found = session.settle(lambda: sorted(session.node.get_topic_names_and_types()),
+                               args.spin_time)
+    print_lines(name_lines(found, args.show_types, args.include_hidden_topics))
+    return 0
+
+
+def _topic_class(session: Session, topic: str, type_name: str | None,
+                 deadline: float) -> Any:
+    """Message class of ``topic``: the named type, else the graph's; waits for a publisher."""
+    from .messages import get_interface
+    message_class = get_interface(type_name) if type_name else None
+    session.wait(lambda: session.node.count_publishers(topic) > 0,
+                 max(0.0, deadline - time.monotonic()))
+    types = dict(session.node.get_topic_names_and_types()).get(topic, [])
+    if message_class is not None:
+        if types and type_name not in types and _canonical(type_name) not in types:
+            raise ToolError(f'topic {topic} has type {", ".join(types)}, not {type_name}')
+        return message_class
+    if not types:
+        raise ToolError(f'topic {topic} is not in the graph (waited '
+                        f'{deadline - session.start:.3g} s; photonic topic list shows the '
+                        'topics)')
+    if len(types) > 1:
+        raise ToolError(f'topic {topic} has several types ({", ".join(types)}): name one')
+    return get_interface(types[0])
+
+
+def _canonical(type_name: str) -> str:
+    package, *rest = type_name.split('/')
+    return '/'.join([package, 'msg', rest[-1]])
+
+
+def _qos(session: Session, topic: str, args: argparse.Namespace, depth: int,
+         history: bool = True) -> Any:
+    """Return a QoS matching the publishers (as ros2cli's choose_qos) unless --qos-* say.
+
+    Without ``history``, volatile unless --qos-durability says: a rate counts new messages.
+    """
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+    publishers = session.node.get_publishers_info_by_topic(topic)
+    reliable = bool(publishers) and all(
+        p.qos_profile.reliability == ReliabilityPolicy.RELIABLE for p in publishers)
+    latched = bool(publishers) and all(
+        p.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for p in publishers)
+    reliability = args.qos_reliability or ('reliable' if reliable or not publishers
+                                           else 'best_effort')
+    durability = args.qos_durability or ('transient_local' if latched and history
+                                         else 'volatile')
+    return QoSProfile(depth=args.qos_depth or depth,
+                      reliability=ReliabilityPolicy.RELIABLE if reliability == 'reliable'
+                      else ReliabilityPolicy.BEST_EFFORT,
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL
+                      if durability == 'transient_local' else DurabilityPolicy.VOLATILE)
+
+
+@cli_command
+def topic_echo(args: argparse.Namespace) -> int:
+    """``photonic topic echo TOPIC [TYPE] [--once] [--field a.b]``: YAML, ``---`` between."""
+    from .messages import field_path, get_field, get_interface, to_yaml
+    topic = full_name(args.topic)
+    if args.message_type:  # bad input fails before any waiting
+        named = get_interface(args.message_type)
+        if args.field:
+            field_path(named, args.field)
+    with Session() as session:
+        deadline = session.start + args.timeout
+        message_class = _topic_class(session, topic, args.message_type, deadline)
+        fields = field_path(message_class, args.field) if args.field else []
+        received = []
+
+        def on_message(message: Any) -> None:
+            if args.once and received:
+                return
+            received.append(True)
+            try:
+                sys.stdout.write(to_yaml(get_field(message, fields)) + '---\n')
+                sys.stdout.flush()
+            except BrokenPipeError:
+                silence_stdout()
+                session.stop.stop = True
+        session.node.create_subscription(message_class, topic, on_message,
+                                         _qos(session, topic, args, 10))
+        if args.once:
+            if not session.wait(lambda: bool(received), max(0.0, deadline - time.monotonic())):
+                raise ToolError(f'no message on {topic} within {args.timeout:g} s')
+        else:
+            while not session.stop.stop:
+                session.executor.spin_once(timeout_sec=0.1)
+    return 0
+
+
+class _Rate:
+    """Receive times of a topic and the statistics ``ros2 topic hz`` prints."""
+
+    def __init__(self, window: int) -> None:
+        from collections import deque
+        self.times: Any = deque(maxlen=window + 1)
+        self.count = 0
+        self.reported = 0
+
+    def tick(self, message: Any) -> None:
+        self.times.append(time.monotonic())
+        self.count += 1
+
+    def report(self) -> str | None:
+        """Average rate, min/max/std dev of the periods in the window (None: too few)."""
+        stamps = list(self.times)
+        periods = [b - a for a, b in zip(stamps, stamps[1:])]
+        if not periods or sum(periods) <= 0:
+            return None
+        mean = sum(periods) / len(periods)
+        std = math.sqrt(sum((p - mean) ** 2 for p in periods) / len(periods))
+        self.reported = self.count
+        return (f'average rate: {1.0 / mean:.3f}\n\tmin: {min(periods):.3f}s '
+                f'max: {max(periods):.3f}s std dev: {std:.5f}s window: {len(stamps)}')
+
+
+@cli_command
+def topic_hz(args: argparse.Namespace) -> int:
+    """``photonic topic hz TOPIC [--window N] [--count N | --duration S]``."""
+    from .messages import get_interface
+    topic = full_name(args.topic)
+    if args.message_type:
+        get_interface(args.message_type)
+    with Session() as session:
+        deadline = session.start + args.timeout
+        message_class = _topic_class(session, topic, args.message_type, deadline)
+        rate = _Rate(max(1, args.window))
+        session.node.create_subscription(message_class, topic, rate.tick,
+                                         _qos(session, topic, args, 100, history=False),
+                                         raw=True)
+        if not session.wait(lambda: rate.count > 0, max(0.0, deadline - time.monotonic())):
+            raise ToolError(f'no message on {topic} within {args.timeout:g} s')
+        start = time.monotonic()
+        next_report = start + 1.0
+        while not session.stop.stop:
+            now = time.monotonic()
+            if args.duration is not None and now - start >= args.duration:
+                break
+            if args.count is not None and rate.count >= args.count:
+                break
+            if now >= next_report:
+                next_report += 1.0
+                if rate.count > rate.reported:
+                    print_lines([rate.report() or 'not enough messages yet'])
+            session.executor.spin_once(timeout_sec=min(0.05, max(0.0, next_report - now)))
+        text = rate.report()
+    if text is None:
+        raise ToolError(f'only {rate.count} message on {topic}: no rate')
+    print_lines([text])
+    return 0
