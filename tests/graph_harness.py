@@ -19,7 +19,8 @@ import numpy as np
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from photonic_chip_node.chip_node import ChipNode, section_groups
+from photonic_chip_node.chip_node import ChipNode
+from photonic_chip_node.connections import section_groups
 from photonic_interfaces.msg import GroundTruth, HeaterCommand, Photocurrents, SectionState
 from photonic_mesh.chip import detector_group, make_structure
 from photonic_ros import names, qos

@@ -19,7 +19,8 @@ import time
 from ament_index_python.packages import get_package_prefix
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 import numpy as np
-from photonic_chip_node.chip_node import ChipNode, section_groups
+from photonic_chip_node.chip_node import ChipNode
+from photonic_chip_node.connections import section_groups
 from photonic_interfaces.msg import GroundTruth, HeaterCommand, Photocurrents, ReceiverReadings
 from photonic_interfaces.srv import InjectDisturbance, SetInputVector
 from photonic_mesh.chip import make_structure

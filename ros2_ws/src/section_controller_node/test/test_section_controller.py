@@ -34,7 +34,8 @@ from rclpy.lifecycle import TransitionCallbackReturn
 from rclpy.parameter import Parameter
 from section_controller_node.hosted import (build_parser, make_section_controllers,
                                             section_ids)
-from section_controller_node.section_controller import local_wiring, SectionController
+from section_controller_node.section_controller import SectionController
+from section_controller_node.wiring import local_wiring
 
 PACKAGE_ROOT = Path(__file__).resolve().parent.parent
 PAPER_TARGETS = {'gen_r0_psi': (0.5, 1), 'mzi_c0_r0_phi': (0.2061, 1),
@@ -280,14 +281,14 @@ def test_parameters_are_validated_with_a_reason_and_applied(graph_factory):
     assert result.successful
     assert graph.spin(lambda: len(configs) == 2)
     assert configs[-1].law == 'integral'
-    assert node._bank.config.law == 'integral'
+    assert node._loop.bank.config.law == 'integral'
 
 
 def test_the_heater_lag_parameters_are_range_checked_and_build_the_bank(graph_factory):
     graph = graph_factory(targets={'gen_r0_psi': (0.3, 1)}, activate=False,
                           command_latency_samples=2, heater_time_constant_s=1e-4)
     node = graph.controllers['gen_r0_psi']
-    config = node._bank.config
+    config = node._loop.bank.config
     assert (config.command_latency_samples, config.heater_time_constant_s) == (2, 1e-4)
     assert node.describe_parameter('command_latency_samples').integer_range[0].from_value == 0
     assert node.describe_parameter('heater_time_constant_s').floating_point_range[0] \
@@ -297,7 +298,7 @@ def test_the_heater_lag_parameters_are_range_checked_and_build_the_bank(graph_fa
         assert not result.successful and name in result.reason
     # A change rebuilds the bank with it, as for the other control parameters.
     [result] = node.set_parameters([Parameter('command_latency_samples', value=1)])
-    assert result.successful and node._bank.config.command_latency_samples == 1
+    assert result.successful and node._loop.bank.config.command_latency_samples == 1
 
 
 @pytest.mark.parametrize('model, locks', [(2, True), (0, False)],

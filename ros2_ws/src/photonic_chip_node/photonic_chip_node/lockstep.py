@@ -1,0 +1,92 @@
+"""Lockstep bookkeeping of the chip: the sample counter and what stepping on waits for.
+
+The protocol (``clock_mode: lockstep``, deterministic): the chip publishes
+sample ``k`` (``/clock`` at ``t_k = k / sample_rate_hz``, then every
+detector group, the receivers and the ground truth), then waits until every
+expected section has answered with a HeaterCommand whose ``sample`` is
+``k``, or until ``lockstep_timeout_s`` of wall time has passed (a warning and
+a counted timeout). Then it applies the latest voltage of every heater, steps
+the chip by ``1 / sample_rate_hz`` and publishes sample ``k + 1``. With
+``recorder_window`` W > 0 the chip also waits, without a time limit, until
+``/chip/recorded`` reaches ``t_(k - W)``: a recorder slower than the graph
+then sets the pace instead of falling behind until the writers' histories
+drop what it has not received. Readings of sample ``k`` are the result of
+the step that applied the answers to sample ``k - 1`` (sample 0:
+``initial_voltage_v`` on every heater).
+
+Pure: the node (``chip_node``) tells it what it publishes and receives and
+asks it whether sample ``k + 1`` may go out.
+"""
+
+from __future__ import annotations
+
+from typing import Iterable
+
+
+class Lockstep:
+    """Which answers to the last sample are in, and how far the recorder is.
+
+    ``sample`` is the last published sample (-1: none yet). Sample ``k + 1``
+    may go out once every expected section has answered sample ``k`` and,
+    with ``recorder_window`` W > 0, a recorder holds every lockstep topic up
+    to sample ``k - W`` (``complete``). Lockstep samples are stamped with
+    their chip time, ``sample_time_ns``.
+    """
+
+    def __init__(self, sample_rate_hz: float, expected: Iterable[str],
+                 recorder_window: int = 0) -> None:
+        self.sample_rate_hz = sample_rate_hz
+        self.recorder_window = recorder_window
+        self.sample = -1
+        self.expected = tuple(expected)
+        self.answered: set[str] = set()  # sections that answered the last sample
+        self.waiting = set(self.expected)  # expected sections that did not yet
+        self.recorded_ns = -1  # the newest /chip/recorded stamp
+
+    def sample_time_ns(self, sample: int) -> int:
+        """Chip time of a lockstep sample (ns), as its messages are stamped."""
+        return round(sample * 1e9 / self.sample_rate_hz)
+
+    def published(self, sample: int) -> None:
+        """Record that ``sample`` went out: no answers to it yet."""
+        self.sample = sample
+        self.answered = set()
+        self.waiting = set(self.expected)
+
+    def answer(self, section_id: str) -> None:
+        """Record a section's answer to the last sample."""
+        self.answered.add(section_id)
+        self.waiting.discard(section_id)
+
+    def expect(self, expected: Iterable[str]) -> None:
+        """Wait for these sections from now on; answers already in still count."""
+        self.expected = tuple(expected)
+        self.waiting = {s for s in self.expected if s not in self.answered}
+
+    def missing(self) -> tuple[str, ...]:
+        """Return the expected sections that have not answered the last sample."""
+        return tuple(s for s in self.expected if s not in self.answered)
+
+    def recorded(self, stamp_ns: int) -> None:
+        """Record a recorder's report that it holds every lockstep topic up to ``stamp_ns``."""
+        self.recorded_ns = max(self.recorded_ns, stamp_ns)
+
+    def recorder_holds(self, sample: int) -> bool:
+        """Whether the recorder reported a time at or after ``sample``'s."""
+        return self.recorded_ns >= self.sample_time_ns(sample)
+
+    def recorder_caught_up(self) -> bool:
+        """Whether the recorder is within ``recorder_window`` samples (always, window 0)."""
+        held_back = self.sample - self.recorder_window
+        return not self.recorder_window or held_back < 0 or self.recorder_holds(held_back)
+
+    def complete(self) -> bool:
+        """Whether the next sample may go out."""
+        return not self.waiting and self.recorder_caught_up()
+
+    def recorded_sample(self) -> int:
+        """Return the last sample the recorder holds (-1: it reported nothing)."""
+        # The recorder reports a sample's stamp: round, not floor, against float error.
+        if self.recorded_ns < 0:
+            return -1
+        return round(self.recorded_ns * self.sample_rate_hz / 1e9)
