@@ -193,7 +193,7 @@ def test_an_interrupted_photonic_mvm_exits_130_and_its_bag_is_closed(tmp_path):
     assert 'photonic mvm: interrupted before the experiment finished' in text
     assert 'not clean' not in text, text[-3000:]
     (bag,) = list((tmp_path / 'bags').iterdir())
-    from photonic_cli.bag_tools import open_bag
+    from photonic_cli.bag_reader import open_bag
     open_bag(bag)  # BadBag if the MCAP ended without its footer (a recorder not closed)
     with AnyReader([bag]) as reader:
         counts = {c.topic: c.msgcount for c in reader.connections}

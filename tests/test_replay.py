@@ -25,7 +25,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.serialization import deserialize_message
 
-from photonic_cli.bag_tools import iter_messages, open_bag
+from photonic_cli.bag_reader import iter_messages, open_bag
 from photonic_interfaces.msg import HeaterCommand, Photocurrents, SectionConfig, SectionState
 from photonic_interfaces.srv import SetPower
 from photonic_ros import names, qos
@@ -197,7 +197,7 @@ def test_the_golden_run_s_metrics_come_back_from_its_raw_readings():
     """Offsets and every product recomputed from the bag's photocurrents, not its results."""
     import json
     from mvm_orchestrator.analysis import replay_products
-    from mvm_orchestrator.orchestrator import _parameter_table
+    from mvm_orchestrator.parameters import parameter_table
     from photonic_mesh.chip import make_structure
     from photonic_mesh.mesh import decompose, MeshPhases
     from photonic_mesh.mvm import combined_errors, known_receiver_chi
@@ -206,7 +206,7 @@ def test_the_golden_run_s_metrics_come_back_from_its_raw_readings():
     gate = mzi_transfer(0.15 * np.pi, 1.8 * np.pi)
     structure = make_structure('paper')
     run = _run_readings(structure)
-    calibration_samples = {n: d for n, d, _ in _parameter_table()}['calibration_samples']
+    calibration_samples = {n: d for n, d, _ in parameter_table()}['calibration_samples']
     last = report['program']['calibration_sample']
     # Supplement 1: [1, 0] in, theta at pi/2 (the orchestrator's known state).
     phases = decompose(gate)

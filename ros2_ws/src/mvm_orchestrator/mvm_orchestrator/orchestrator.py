@@ -62,7 +62,7 @@ from .errors import OrchestratorError, Stopped
 from .graph import GraphClient
 from .monitor import MeshMonitor, Reading
 # The old home of the table: tests/test_replay.py imports it from here.
-from .parameters import parameter_table as _parameter_table
+from .parameters import parameter_table
 from .planning import Planner, Programmed
 from .program import fill_plan, fill_program_result, program_mesh
 from .verification import fill_verify_response, verify_programmed
@@ -76,7 +76,7 @@ class Orchestrator(Node):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__('orchestrator', **kwargs)
-        for name, default, desc in _parameter_table():
+        for name, default, desc in parameter_table():
             self.declare_parameter(name, default, desc)
         value = self.get_parameter
         self.chip_kind = str(value('chip').value)

@@ -10,15 +10,13 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from photonic_mesh.chip import ChipStructure
+from photonic_mesh.chip import ChipStructure, GENERATOR_SECTION as PSI
 from photonic_mesh.correction import fit_phases, PassiveModel, plan_device_targets
 from photonic_mesh.mesh import decompose, MeshPhases
 from photonic_mesh.mvm import (estimated_unitary, generator_setting, generator_vector,
                                PAPER_CALIBRATION)
 from photonic_mesh.programming import choose_calibration_vector, plan_targets, ProgrammingPlan
 from photonic_mesh.validation import check_unitary, check_vector
-
-PSI = 'gen_r0_psi'
 
 
 @dataclass

@@ -28,11 +28,9 @@ from typing import Any, Optional
 from .bag_info import run_info
 from .bag_lockstep import DEFAULT_ANSWER_REGEX
 from .bag_play import DEFAULT_ACK_TIMEOUT_S, run_play
-from .bag_reader import iter_messages, open_bag
 from .bag_record import run_record, run_reindex
 
-# Readers of bags import these from here (tests/test_replay.py, tests/test_photonic_mvm.py).
-__all__ = ['add_parser', 'iter_messages', 'main', 'open_bag']
+__all__ = ['add_parser', 'main']
 
 
 def _positive(text: str) -> float:

@@ -38,6 +38,10 @@ ELEMENTARY_CHARGE = 1.602176634e-19
 FloatArray = NDArray[np.float64]
 
 
+# The paper chip's input generator section (its psi heater sets the input vector).
+GENERATOR_SECTION = 'gen_r0_psi'
+
+
 @dataclass(frozen=True)
 class Heater:
     """One heater: ``kind`` is psi, phi, theta or screen; ``x, y`` in pitches."""
@@ -171,7 +175,7 @@ def chip_structure(layout: MeshLayout, input_stage: str = 'modulators',
     n_modes = layout.n_modes
     heaters = []
     if input_stage == 'generator':
-        heaters.append(Heater('gen_r0_psi', 'psi', -1, -1.0, 0.0))
+        heaters.append(Heater(GENERATOR_SECTION, 'psi', -1, -1.0, 0.0))
     for index, site in enumerate(layout.sites):
         heaters.append(Heater(f'{site.name}_phi', 'phi', index, 2.0 * site.column,
                               site.row + 1.0))
@@ -185,7 +189,7 @@ def chip_structure(layout: MeshLayout, input_stage: str = 'modulators',
     sections = []
     if input_stage == 'generator':
         ids += ['gen_r0_a1', 'gen_r0_a2']
-        sections.append(SectionWiring('gen_r0_psi', 'psi', heater_index['gen_r0_psi'], 0,
+        sections.append(SectionWiring(GENERATOR_SECTION, 'psi', heater_index[GENERATOR_SECTION], 0,
                                       (0, 1), ()))
     else:
         ids += [f'in_r{m}' for m in range(n_modes)]

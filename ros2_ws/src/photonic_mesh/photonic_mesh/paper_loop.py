@@ -30,14 +30,13 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .chip import Chip
+from .chip import Chip, GENERATOR_SECTION as PSI
 from .closed_loop import ClosedLoop, controller_config
 from .control import ControllerConfig
 from .metrics import accuracy, precision, resolution_bits, rms_error
 from .profiles import NoiseProfile
 
 FloatArray = NDArray[np.float64]
-PSI = 'gen_r0_psi'
 # The paper's figures (Sec. 4.1).
 PAPER_ACCURACY_BITS = 11.4
 PAPER_PRECISION_BITS = 13.7

@@ -1,8 +1,8 @@
 r"""The paper's 2x2 matrix-vector-product experiment (Sec. 4.3, Fig. 8) replayed in the core.
 
 The same procedure the ROS orchestrator runs on the paper chip
-(``mvm_orchestrator.orchestrator``), with ``ClosedLoop`` in place of the
-graph and the core's functions for every step:
+(``mvm_orchestrator``'s program, calibration and products modules), with
+``ClosedLoop`` in place of the graph and the core's functions for every step:
 
 1. Program: the psi loop makes the calibration vector ``[1, 1]/sqrt(2)``
    (PR(A) = 0.5 on the +1 slope); the gate's targets come from the core's
@@ -46,7 +46,7 @@ from typing import Sequence
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .chip import Chip, paper_structure
+from .chip import Chip, GENERATOR_SECTION as PSI, paper_structure
 from .closed_loop import ClosedLoop, controller_config
 from .control import ControllerConfig
 from .mesh import decompose, MeshPhases
@@ -61,7 +61,6 @@ from .programming import plan_targets, ProgrammingPlan
 ComplexArray = NDArray[np.complex128]
 FloatArray = NDArray[np.float64]
 
-PSI = 'gen_r0_psi'
 PHI = 'mzi_c0_r0_phi'
 THETA = 'mzi_c0_r0_theta'
 # The paper's gate (Fig. 1, Sec. 4.3): phi = 1.8 pi, theta = 0.15 pi.
