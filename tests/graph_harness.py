@@ -57,11 +57,15 @@ def stop(process: subprocess.Popen, timeout_s: float = 60.0) -> int:
     return process.returncode
 
 
-def mvm_config(name: str, folder: Path) -> Path:
-    """Copy ``config/<name>.yaml`` into ``folder``, the orchestrator's bags in folder/bags."""
+def mvm_config(name: str, folder: Path, **parameters: Any) -> Path:
+    """Copy ``config/<name>.yaml`` into ``folder``, the orchestrator's bags in folder/bags.
+
+    ``parameters`` are further orchestrator parameters.
+    """
     import yaml
     document = yaml.safe_load((CONFIG_DIR / f'{name}.yaml').read_text())
-    document['orchestrator'].setdefault('parameters', {})['bag_dir'] = str(folder / 'bags')
+    document['orchestrator'].setdefault('parameters', {}).update(
+        bag_dir=str(folder / 'bags'), **parameters)
     path = folder / f'{name}.yaml'
     path.write_text(yaml.safe_dump(document, sort_keys=False))
     return path

@@ -15,10 +15,10 @@ from graph_harness import mvm_config, photonic, start_up, stop
 pytestmark = pytest.mark.ros
 
 
-def run_mvm(name, tmp_path):
+def run_mvm(name, tmp_path, **parameters):
     """Run ``photonic mvm`` on config/<name>.yaml; return its stdout + stderr and report."""
     report = tmp_path / 'report.json'
-    done = subprocess.run([photonic(), 'mvm', str(mvm_config(name, tmp_path)),
+    done = subprocess.run([photonic(), 'mvm', str(mvm_config(name, tmp_path, **parameters)),
                            '--report', str(report)], capture_output=True, text=True,
                           timeout=300)
     assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
@@ -48,7 +48,8 @@ def test_photonic_mvm_on_a_4x4_mesh(tmp_path):
 
 def test_photonic_mvm_after_the_bring_up_plans_for_the_measured_mesh(tmp_path):
     from rosbags.highlevel import AnyReader
-    output, results = run_mvm('mesh4_bringup', tmp_path)
+    saved = tmp_path / 'model.json'
+    output, results = run_mvm('mesh4_bringup', tmp_path, passive_model_file=str(saved))
     assert 'characterised 6 MZIs' in results['characterisation']['message']
     truth = results['ground_truth']['fidelity_free_output_phases']
     # The same chip and target planned on the ideal model reach 0.9962 (the test above).
@@ -63,6 +64,14 @@ def test_photonic_mvm_after_the_bring_up_plans_for_the_measured_mesh(tmp_path):
         decoded = reader.deserialize(entry[2], entry[0].msgtype)
     assert len(decoded.site_ids) == 6 and len(decoded.coupler_errors_rad) == 12
     assert decoded.first_sample == results['characterisation']['first_sample']
+    # The model is saved, and a later run (no bring-up) plans for it.
+    model = json.loads(saved.read_text())
+    assert sum(model['coupler_errors_rad'], []) == list(decoded.coupler_errors_rad)
+    later = tmp_path / 'later'
+    later.mkdir()
+    output, results = run_mvm('mesh4_mvm', later, passive_model_file=str(saved))
+    assert 'characterisation' not in results
+    assert results['ground_truth']['fidelity_free_output_phases'] > 0.9995
 
 
 LOCKSTEP_TOPICS = ('/chip/gen_r0/photocurrents', '/chip/mzi_c0_r0/photocurrents',

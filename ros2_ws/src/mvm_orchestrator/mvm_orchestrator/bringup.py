@@ -9,6 +9,9 @@ No rclpy: the driver runs on a ``GraphClient``.
 
 from __future__ import annotations
 
+import json
+import os
+from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -16,6 +19,7 @@ from photonic_interfaces.msg import PassiveModel as PassiveModelMsg
 from photonic_interfaces.srv import Characterise
 from photonic_mesh.characterisation import Characterisation, Characteriser, SetInput
 from photonic_mesh.correction import PassiveModel
+from photonic_mesh.mesh import MeshLayout
 
 from .errors import OrchestratorError
 
@@ -92,3 +96,22 @@ def fill_characterise_response(response: Characterise.Response, found: Character
                         f'{response.samples_used} samples: coupler errors '
                         f'{1e3 * np.sqrt(np.mean(errors ** 2)):.1f} mrad rms; later programs '
                         'plan for the measured mesh')
+
+
+def load_model(path: str, layout: MeshLayout) -> PassiveModel | None:
+    """Read a bring-up's saved model (``save_model``); None if ``path`` is empty or absent."""
+    if not path or not Path(path).exists():
+        return None
+    try:
+        return PassiveModel.from_dict(json.loads(Path(path).read_text()), layout)
+    except (OSError, ValueError) as error:  # JSONDecodeError is a ValueError
+        raise OrchestratorError(f'passive_model_file {path}: {error}') from None
+
+
+def save_model(path: str, model: PassiveModel, first: int, last: int) -> None:
+    """Write the model as JSON, atomically (a crash leaves the old file or the new one)."""
+    target = Path(path)
+    temporary = target.with_name(f'.{target.name}.tmp')
+    temporary.write_text(json.dumps({**model.to_dict(), 'first_sample': first,
+                                     'last_sample': last}, indent=1))
+    os.replace(temporary, target)

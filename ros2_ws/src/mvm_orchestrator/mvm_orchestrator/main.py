@@ -23,6 +23,7 @@ from rclpy.signals import SignalHandlerOptions
 from photonic_ros import names
 from photonic_ros.runner import make_executor, spin_until_stopped, StopFlag
 
+from .errors import OrchestratorError
 from .orchestrator import Orchestrator
 
 SPIN_STEP_S = 0.1
@@ -123,7 +124,11 @@ def main(args: list[str] | None = None) -> None:
     stop.install()
     recorder = None
     try:
-        node = Orchestrator()
+        try:
+            node = Orchestrator()
+        except OrchestratorError as error:
+            rclpy.logging.get_logger('orchestrator').error(str(error))
+            sys.exit(2)
         if node.get_parameter('record').value:
             recorder = RecorderProcess(node, stop)
         spin_orchestrator(node, stop)

@@ -56,12 +56,12 @@ from rclpy.node import Node
 from std_srvs.srv import Trigger
 
 from . import products
-from .bringup import characterise, fill_characterise_response, passive_model_message
+from .bringup import characterise, fill_characterise_response, load_model, \
+    passive_model_message, save_model
 from .calibration import calibrate_receivers, lock_screen
 from .errors import OrchestratorError, Stopped
 from .graph import GraphClient
 from .monitor import MeshMonitor, Reading
-# The old home of the table: tests/test_replay.py imports it from here.
 from .parameters import parameter_table
 from .planning import Planner, Programmed
 from .program import fill_plan, fill_program_result, program_mesh
@@ -89,9 +89,14 @@ class Orchestrator(Node):
         self.graph = GraphClient(self, self.structure, self.monitor, self._group)
         self._planner = Planner(self.structure, self.chip_kind)
         self.programmed: Programmed | None = None
-        self.passive: PassiveModel | None = None
         self._passive_pub = self.create_publisher(PassiveModelMsg, '~/passive_model',
                                                   qos.LATCHED)
+        self.passive: PassiveModel | None = load_model(str(value('passive_model_file').value),
+                                                        self.structure.layout)
+        if self.passive is not None:
+            self._publish_passive(self.passive, 0, 0)
+            self.get_logger().info(f'programs plan for the mesh measured earlier, in '
+                                   f'{value("passive_model_file").value}')
         self._latest_goal: Any = None     # the goal accepted last
         self._busy = ''                   # what holds the mesh now ('' = nothing)
         self._busy_lock = threading.Lock()
@@ -170,12 +175,21 @@ class Orchestrator(Node):
             self._busy = ''
         self.passive = found.model
         self.programmed = None
-        message = passive_model_message(found.model, first, last)
-        message.header.stamp = self.get_clock().now().to_msg()
-        self._passive_pub.publish(message)
+        self._publish_passive(found.model, first, last)
+        path = str(self._param('passive_model_file'))
+        if path:
+            try:
+                save_model(path, found.model, first, last)
+            except OSError as error:
+                self.get_logger().error(f'could not save the model to {path}: {error}')
         fill_characterise_response(response, found, first, last)
         self.get_logger().info(response.message)
         return response
+
+    def _publish_passive(self, model: PassiveModel, first: int, last: int) -> None:
+        message = passive_model_message(model, first, last)
+        message.header.stamp = self.get_clock().now().to_msg()
+        self._passive_pub.publish(message)
 
     # Action --------------------------------------------------------------
     def _on_accepted(self, goal_handle: Any) -> None:

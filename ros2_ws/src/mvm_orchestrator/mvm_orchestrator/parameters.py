@@ -57,6 +57,9 @@ def parameter_table() -> list[tuple[str, Any, Any]]:
         ('characterisation', False, descriptor(
             'Read every detector group so the characterise service can run (one more '
             'message per MZI and sample for the orchestrator).', read_only=True)),
+        ('passive_model_file', '', descriptor(
+            'JSON file of a bring-up: read at start (programs plan for it) and written by '
+            'each characterise; empty: neither.', read_only=True)),
         ('power_per_2pi_w', 50e-3, descriptor(
             "Heaters' nominal power per 2 pi phase (W, datasheet) for the bring-up sweeps.",
             float_range=(1e-6, 10.0))),

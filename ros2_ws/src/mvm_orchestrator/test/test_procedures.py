@@ -116,3 +116,21 @@ def test_procedures_do_not_import_rclpy():
     check = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
                            timeout=120)
     assert check.stdout.strip() == 'False', check.stderr
+
+
+def test_a_saved_model_is_read_back_and_a_bad_file_is_refused(tmp_path) -> None:
+    from mvm_orchestrator.bringup import load_model, save_model
+    from photonic_mesh.profiles import PAPER
+    chip = Chip.mesh(4, 'clements', PAPER, np.random.default_rng(5))
+    model = chip.passive_truth()
+    path = tmp_path / 'model.json'
+    assert load_model('', chip.layout) is None and load_model(str(path), chip.layout) is None
+    save_model(str(path), model, 10, 20)
+    back = load_model(str(path), chip.layout)
+    assert back is not None and np.array_equal(back.coupler_errors, model.coupler_errors)
+    assert not list(tmp_path.glob('.*.tmp'))
+    with pytest.raises(OrchestratorError, match='model.json: the model is of another mesh'):
+        load_model(str(path), make_structure('mesh', 6, 'clements').layout)
+    path.write_text('{"format": ')
+    with pytest.raises(OrchestratorError, match='model.json: Expecting value'):
+        load_model(str(path), chip.layout)

@@ -9,6 +9,6 @@ float64[] coupler_errors_rad
 float64[] arm_transmission
 # Detector gains relative to C1 (3 per site): B2, C1, C2.
 float64[] detector_gain
-# The chip samples the measurement spans.
+# The chip samples the measurement spans (0, 0: read from passive_model_file).
 uint64 first_sample
 uint64 last_sample

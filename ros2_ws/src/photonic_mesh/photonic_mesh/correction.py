@@ -30,6 +30,7 @@ from .validation import check_unitary, check_vector
 
 FloatArray = NDArray[np.float64]
 ComplexArray = NDArray[np.complex128]
+MODEL_FORMAT = 'photonic_mesh.PassiveModel/1'
 
 
 @dataclass(frozen=True)
@@ -53,6 +54,40 @@ class PassiveModel:
         """Perfect couplers, lossless equal arms, equal detectors."""
         n = len(layout.sites)
         return cls(layout, np.zeros((n, 2)), np.ones((n, 4)), np.ones((n, 3)))
+
+    def to_dict(self) -> dict:
+        """Plain data (lists), e.g. for JSON; ``from_dict`` reads it back."""
+        return {'format': MODEL_FORMAT, 'topology': self.layout.topology,
+                'n_modes': self.layout.n_modes,
+                'site_ids': [site.name for site in self.layout.sites],
+                'coupler_errors_rad': self.coupler_errors.tolist(),
+                'arm_transmission': self.arm_transmission.tolist(),
+                'detector_gain': self.detector_gain.tolist()}
+
+    @classmethod
+    def from_dict(cls, data: dict, layout: MeshLayout) -> 'PassiveModel':
+        """Read ``to_dict``'s data for ``layout``; ValueError says what does not fit."""
+        if not isinstance(data, dict) or data.get('format') != MODEL_FORMAT:
+            raise ValueError(f'not a passive model (expected "format": "{MODEL_FORMAT}")')
+        names = [site.name for site in layout.sites]
+        if data.get('site_ids') != names:
+            raise ValueError(f'the model is of another mesh ({data.get("n_modes")} modes, '
+                             f'{data.get("topology")}), not this {layout.n_modes}-mode '
+                             f'{layout.topology} one')
+        arrays = {}
+        for key, width in (('coupler_errors_rad', 2), ('arm_transmission', 4),
+                           ('detector_gain', 3)):
+            try:
+                array = np.asarray(data.get(key), dtype=float)
+            except (TypeError, ValueError):
+                array = np.empty(0)
+            if array.shape != (len(names), width) or not np.all(np.isfinite(array)):
+                raise ValueError(f'{key} must be {len(names)} rows of {width} finite numbers')
+            arrays[key] = array
+        if np.any(arrays['arm_transmission'] <= 0) or np.any(arrays['detector_gain'] <= 0):
+            raise ValueError('arm transmissions and detector gains must be positive')
+        return cls(layout, arrays['coupler_errors_rad'], arrays['arm_transmission'],
+                   arrays['detector_gain'])
 
     def mzi(self, site: int, theta: float, phi: float) -> ComplexArray:
         """Transfer matrix of one site's MZI on this model."""

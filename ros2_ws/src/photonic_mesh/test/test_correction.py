@@ -120,3 +120,19 @@ def test_characterisation_on_the_paper_profile_beats_knowing_nothing() -> None:
     error = np.sqrt(np.mean((found.model.coupler_errors - truth.coupler_errors) ** 2))
     assert error < 0.4 * np.sqrt(np.mean(truth.coupler_errors ** 2))
     assert found.ticks > 0 and np.all(found.phi_weight > 0) and np.all(found.theta_weight > 0)
+
+
+def test_a_model_survives_json_and_refuses_another_mesh() -> None:
+    import json
+    chip = Chip.mesh(4, 'clements', PAPER, np.random.default_rng(3))
+    model = chip.passive_truth()
+    back = PassiveModel.from_dict(json.loads(json.dumps(model.to_dict())), chip.layout)
+    for name in ('coupler_errors', 'arm_transmission', 'detector_gain'):
+        assert np.array_equal(getattr(back, name), getattr(model, name))
+    with pytest.raises(ValueError, match='another mesh .*not this 6-mode clements'):
+        PassiveModel.from_dict(model.to_dict(), mesh_layout(6, 'clements'))
+    broken = {**model.to_dict(), 'detector_gain': [[1.0, 1.0]] * len(chip.layout.sites)}
+    with pytest.raises(ValueError, match='detector_gain must be 6 rows of 3 finite numbers'):
+        PassiveModel.from_dict(broken, chip.layout)
+    with pytest.raises(ValueError, match='not a passive model'):
+        PassiveModel.from_dict({'site_ids': []}, chip.layout)
