@@ -91,12 +91,11 @@ class Orchestrator(Node):
         self.programmed: Programmed | None = None
         self._passive_pub = self.create_publisher(PassiveModelMsg, '~/passive_model',
                                                   qos.LATCHED)
-        self.passive: PassiveModel | None = load_model(str(value('passive_model_file').value),
-                                                        self.structure.layout)
+        saved = str(value('passive_model_file').value)
+        self.passive: PassiveModel | None = load_model(saved, self.structure.layout)
         if self.passive is not None:
             self._publish_passive(self.passive, 0, 0)
-            self.get_logger().info(f'programs plan for the mesh measured earlier, in '
-                                   f'{value("passive_model_file").value}')
+            self.get_logger().info(f'programs plan for the mesh measured earlier, in {saved}')
         self._latest_goal: Any = None     # the goal accepted last
         self._busy = ''                   # what holds the mesh now ('' = nothing)
         self._busy_lock = threading.Lock()
