@@ -143,18 +143,20 @@ class Session:
         """
         client = self.node.create_client(service_type, name)
         try:
-            reason: list[str] = []
+            refusal: list[str] = []
 
             def ready_or_refused() -> bool:
                 if client.service_is_ready():
                     return True
-                reason.extend(filter(None, [refused() if refused else None]))
-                return bool(reason)
+                why = refused() if refused else None
+                if why:
+                    refusal.append(why)
+                return bool(why)
             if not self.wait(ready_or_refused, timeout_s):
                 raise ToolError(missing() if missing else
                                 f'service {name} is not available (waited {timeout_s:g} s)')
-            if reason:
-                raise ToolError(reason[0])
+            if refusal:
+                raise ToolError(refusal[0])
             deadline = time.monotonic() + timeout_s
             step = RESEND_S if read_only else timeout_s
             futures = []

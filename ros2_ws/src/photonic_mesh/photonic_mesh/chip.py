@@ -318,7 +318,7 @@ class Chip:
         """Set the modulators (normalised, quantised); returns what is applied."""
         if self.input_stage != 'modulators':
             raise ValueError('this chip makes its input with the psi generator; '
-                             'set the input through heater gen_r0_psi')
+                             f'set the input through heater {GENERATOR_SECTION}')
         applied = check_vector(vector, self.n_modes)
         applied = applied / np.linalg.norm(applied)
         bits = self.profile.modulator_bits
