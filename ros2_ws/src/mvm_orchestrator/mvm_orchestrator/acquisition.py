@@ -3,16 +3,17 @@
 Each column's stage applies that column's calibration vector, gives it and
 the next column their targets, runs only their loops and waits for the
 column to lock with the controllers' own lock test; the other sections hold.
-Passes repeat until one moves no heater by more than ``settle_rad``. No
-rclpy: the procedure drives a ``GraphClient``.
+Passes repeat until one moves no heater by more than ``settle_rad`` as its
+section reads it (``photonic_mesh.acquisition.pass_move``). No rclpy: the
+procedure drives a ``GraphClient``.
 """
 
 from __future__ import annotations
 
 from typing import Any, Callable, TYPE_CHECKING
 
-import numpy as np
-from photonic_mesh.acquisition import ColumnAcquisition, off_edges
+from photonic_mesh.acquisition import (ColumnAcquisition, off_edges, pass_move,
+                                       reading_weights)
 from photonic_mesh.programming import ProgrammingPlan
 
 from .errors import OrchestratorError
@@ -41,6 +42,7 @@ async def lock_by_columns(graph: GraphClient, plans: tuple[ProgrammingPlan, ...]
     period = float(graph.param('power_per_2pi_w'))
     top = float(graph.param('heater_p_max_w'))
     moving: tuple[str, ...] = ()
+    weights = {s: 1.0 for s in graph.mesh_sections}
     await graph.set_active(graph.mesh_sections, False)
     moved = float('inf')
     for index in range(settings.max_passes):
@@ -60,6 +62,9 @@ async def lock_by_columns(graph: GraphClient, plans: tuple[ProgrammingPlan, ...]
             await graph.wait_settled(
                 columns[column], timeout_s, f'locking column {column} (pass {index + 1})', goal,
                 on_slice, after=first)
+            weights.update(zip(columns[column], reading_weights(
+                [states[s].measured_pr for s in columns[column]],
+                [states[s].amplitude for s in columns[column]])))
         await graph.set_active(moving, False)
         moving = ()
         powers = {s: float(states[s].heater_power_w) for s in graph.mesh_sections}
@@ -70,10 +75,12 @@ async def lock_by_columns(graph: GraphClient, plans: tuple[ProgrammingPlan, ...]
             if edge:
                 await graph.set_powers(edge)
                 powers.update(edge)
-        worst = max(powers, key=lambda s: abs(powers[s] - before[s]))
-        moved = abs(powers[worst] - before[worst]) * 2 * np.pi / period
+        sections = list(powers)
+        moved, worst_index = pass_move([before[s] for s in sections], list(powers.values()),
+                                       [weights[s] for s in sections], period)
+        worst = sections[worst_index]
         graph.logger.info(f'acquisition pass {index + 1}: largest heater move {moved:.3f} rad '
-                          f'({worst})')
+                          f'as its reading sees it ({worst})')
         if moved <= settings.settle_rad:
             return index + 1
     raise OrchestratorError(f'the columns did not settle in {settings.max_passes} passes: the '

@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from photonic_mesh.mvm import power_ratios, product_result, ProductResult, receiver_offsets
 from photonic_mesh.mzi import receiver_chi
+from photonic_mesh.verify import ReceiverFit
 
 
 @dataclass
@@ -29,12 +30,21 @@ class Reading:
 
 
 def measure(outputs_a: np.ndarray, receivers_a: np.ndarray, dark_outputs_a: np.ndarray,
-            dark_receivers_a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Output power ratios and raw receiver phases (Eq. 4) from mean currents and darks."""
-    ratios = power_ratios(np.asarray(outputs_a) - dark_outputs_a)
+            dark_receivers_a: np.ndarray, fit: ReceiverFit | None = None
+            ) -> tuple[np.ndarray, np.ndarray]:
+    """Output power ratios and raw receiver phases from mean currents and darks.
+
+    The phases are Eq. 4's, or with ``fit`` (the verify step's) read through
+    each receiver's fitted constants.
+    """
+    outputs = np.asarray(outputs_a) - dark_outputs_a
+    ratios = power_ratios(outputs)
     rx = np.asarray(receivers_a) - dark_receivers_a
-    chi = receiver_chi(rx[0], rx[1], rx[2], rx[3]) if rx.shape[1] else np.zeros(0)
-    return ratios, np.asarray(chi, dtype=float)
+    if not rx.shape[1]:
+        return ratios, np.zeros(0)
+    if fit is not None:
+        return ratios, fit.phases(outputs, rx.T)
+    return ratios, np.asarray(receiver_chi(rx[0], rx[1], rx[2], rx[3]), dtype=float)
 
 
 @dataclass(frozen=True)

@@ -21,6 +21,7 @@ No rclpy: the procedures drive a ``GraphClient``.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any, TYPE_CHECKING
 
 import numpy as np
@@ -34,6 +35,7 @@ from photonic_mesh.programming import ProgrammingPlan
 from .planning import PSI, ScreenSetting
 
 if TYPE_CHECKING:
+    from .analysis import Reading
     from .graph import GraphClient
 
 # Correction passes of one screen lock, rounds of screen and mesh, and how close
@@ -43,15 +45,36 @@ SCREEN_ROUNDS = 4
 SCREEN_TOLERANCE_RAD = 2e-3
 
 
+@dataclass(frozen=True)
+class ReceiverCalibration:
+    """The receivers' offsets, and the reading and known phases they came from."""
+
+    offsets: np.ndarray
+    sample: int                  # the reading's last sample
+    reading: Reading | None      # None without receivers
+    known: np.ndarray
+
+    def read_again(self, graph: GraphClient) -> np.ndarray:
+        """Return the offsets of the same reading as ``graph.measure`` reads it now.
+
+        After the verify step the receivers are read through their fitted
+        constants, whose phase convention differs from Eq. 4's by a few mrad
+        per receiver; the offsets must be in the convention of the readings.
+        """
+        if self.reading is None:
+            return self.offsets
+        return receiver_offsets(graph.measure(self.reading)[1][None, :], self.known)
+
+
 async def calibrate_receivers(graph: GraphClient, phases: MeshPhases, plan: ProgrammingPlan,
                               planned_on: PassiveModel | None, goal: Any = None
-                              ) -> tuple[np.ndarray, int]:
-    """Receiver offsets from a state of known ``chi`` (module docstring); last sample.
+                              ) -> ReceiverCalibration:
+    """Receiver offsets from a state of known ``chi`` (module docstring).
 
     ``planned_on`` is the measured model the plan was made for, if any.
     """
     if not graph.structure.receiver_ids:
-        return np.zeros(0), graph.monitor.latest_sample
+        return ReceiverCalibration(np.zeros(0), graph.monitor.latest_sample, None, np.zeros(0))
     timeout = float(graph.param('lock_timeout_s'))
     paper = graph.structure.input_stage == 'generator'
     if paper:
@@ -72,19 +95,20 @@ async def calibrate_receivers(graph: GraphClient, phases: MeshPhases, plan: Prog
         await graph.wait_settled(graph.pr_sections, timeout, 'mesh with the screen off',
                                  goal, after=off)
         known = known_receiver_chi(phases, plan.calibration_vector, planned_on)
-    chi, sample = await receiver_phases(graph, int(graph.param('calibration_samples')), goal)
+    chi, reading = await receiver_phases(graph, int(graph.param('calibration_samples')), goal)
     if paper:
         await graph.hold_at({PSI: psi_power})
         await graph.lock(plan, timeout, goal)
-    return receiver_offsets(chi[None, :], known), sample
+    return ReceiverCalibration(receiver_offsets(chi[None, :], known), reading.last_sample,
+                               reading, known)
 
 
 async def receiver_phases(graph: GraphClient, samples: int, goal: Any = None
-                          ) -> tuple[np.ndarray, int]:
-    """Mean receiver phases (Eq. 4, offsets kept) after settling, and the last sample."""
+                          ) -> tuple[np.ndarray, Reading]:
+    """Mean receiver phases (offsets kept) after settling, and their reading."""
     await graph.samples(int(graph.param('settle_samples')), goal=goal)
     reading = await graph.samples(samples, goal=goal)
-    return graph.measure(reading)[1], reading.last_sample
+    return graph.measure(reading)[1], reading
 
 
 async def lock_screen(graph: GraphClient, unitary: np.ndarray, plan: ProgrammingPlan,

@@ -20,6 +20,7 @@ from photonic_interfaces.srv import SetInputVector, SetPower, SetTarget
 from photonic_mesh.chip import ChipStructure
 from photonic_mesh.mvm import generator_setting, generator_vector
 from photonic_mesh.programming import ProgrammingPlan
+from photonic_mesh.verify import ReceiverFit
 from photonic_ros import names
 from rcl_interfaces.srv import SetParameters
 from rclpy.callback_groups import CallbackGroup
@@ -75,6 +76,8 @@ class GraphClient(ComposedOperations):
         self.targets: dict[str, tuple[float, int]] = {}
         # Readings are taken only past this sample: the last one a change was seen in.
         self.changed_at = -1
+        # The verify step's receiver constants, once a program has them (analysis.measure).
+        self.receiver_fit: ReceiverFit | None = None
         self.stop_requested: set[int] = set()   # ids of the goals a newer one preempts
 
     def attach(self, executor: Executor) -> None:
@@ -357,7 +360,8 @@ class GraphClient(ComposedOperations):
 
     def measure(self, reading: Reading) -> tuple[np.ndarray, np.ndarray]:
         """Output power ratios and raw receiver phases of a reading, dark subtracted."""
-        return measure(reading.outputs_a, reading.receivers_a, *self.monitor.dark())
+        return measure(reading.outputs_a, reading.receivers_a, *self.monitor.dark(),
+                       self.receiver_fit)
 
     def worst_error(self) -> float:
         """Largest |measured PR - target| over the sections given a target."""

@@ -293,9 +293,10 @@ class Orchestrator(Node):
                                 else f'busy {self._busy}')
         try:
             await self.graph.lock(programmed.plan, float(self._param('lock_timeout_s')))
-            programmed.receiver_offsets, programmed.calibration_sample = \
-                await calibrate_receivers(self.graph, programmed.phases, programmed.plan,
-                                          self._planner.planned_on)
+            calibration = await calibrate_receivers(self.graph, programmed.phases,
+                                                    programmed.plan, self._planner.planned_on)
+            programmed.receiver_offsets = calibration.offsets
+            programmed.calibration_sample = calibration.sample
             if self.graph.screen:
                 # New offsets: the probes' correction was against the old ones.
                 programmed.screen = await lock_screen(

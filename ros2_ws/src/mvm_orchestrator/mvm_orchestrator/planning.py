@@ -12,7 +12,8 @@ from typing import Any
 import numpy as np
 from photonic_mesh.acquisition import column_plans
 from photonic_mesh.chip import ChipStructure, GENERATOR_SECTION as PSI
-from photonic_mesh.correction import PassiveModel, phases_for, plan_device_targets
+from photonic_mesh.correction import (fit_phases, PassiveModel, phases_for,
+                                      plan_device_targets)
 from photonic_mesh.mesh import decompose, MeshPhases
 from photonic_mesh.mvm import (estimated_unitary, generator_setting, generator_vector,
                                PAPER_CALIBRATION)
@@ -111,6 +112,17 @@ class Planner:
         if passive is None:
             return phases, plan_targets(phases, vector)
         return phases, plan_device_targets(phases, passive, vector)
+
+    def replan(self, target: np.ndarray, phases: MeshPhases, plan: ProgrammingPlan
+               ) -> tuple[MeshPhases, ProgrammingPlan]:
+        """Phases and targets for a refined ``target`` on the model ``plan`` used.
+
+        The fit starts from the phases in force and the calibration vector
+        stays, so every section's target moves only as far as the refinement.
+        """
+        model = self.planned_on or PassiveModel.ideal(self.structure.layout)
+        phases = fit_phases(target, model, phases.layout.topology, start=phases).phases
+        return phases, plan_device_targets(phases, model, plan.calibration_vector)
 
     def column_plans(self, phases: MeshPhases) -> tuple[ProgrammingPlan, ...]:
         """Each column's plan for the acquisition by columns, on the model ``plan`` used."""

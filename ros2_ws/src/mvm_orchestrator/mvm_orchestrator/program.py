@@ -1,4 +1,4 @@
-"""The program action's work over the graph: lock, calibrate, lock the screen, verify.
+"""The program action's work over the graph: lock, calibrate, lock the screen, verify, refine.
 
 ``program_mesh`` runs a planned unitary onto the mesh and returns what the
 action reports; the node keeps the goal handling (claim, feedback, cancel
@@ -13,15 +13,16 @@ from typing import Callable, TYPE_CHECKING
 import numpy as np
 from photonic_interfaces.action import ProgramMesh
 from photonic_mesh.acquisition import ColumnAcquisition
+from photonic_mesh.correction import refined_target
 from photonic_mesh.mesh import MeshPhases
 from photonic_mesh.metrics import fidelity, fidelity_free_output_phases
 from photonic_mesh.programming import ProgrammingPlan
 from photonic_mesh.verify import Verification
 
 from .acquisition import lock_by_columns
-from .calibration import calibrate_receivers, lock_screen
+from .calibration import calibrate_receivers, lock_screen, relock
 from .planning import input_targets, Planner, Programmed
-from .verification import output_phased, verify_mesh
+from .verification import output_phased, Probed, verify_mesh
 
 if TYPE_CHECKING:
     from .graph import GraphClient
@@ -38,6 +39,10 @@ class ProgramOutcome:
     verified: Verification | None
     # Passes of the acquisition by columns (0: every loop at once).
     acquisition_passes: int = 0
+    # The fidelity measured (output phases free) by each verify step, in order,
+    # and how many refinement passes were kept.
+    measured_fidelities: tuple[float, ...] = ()
+    refinements_kept: int = 0
 
 
 async def program_mesh(graph: GraphClient, planner: Planner, unitary: np.ndarray,
@@ -45,17 +50,23 @@ async def program_mesh(graph: GraphClient, planner: Planner, unitary: np.ndarray
                        goal: object, on_slice: Callable[[], None]) -> ProgramOutcome:
     """Lock ``plan``, calibrate the receivers, lock the screen and verify (mesh chips).
 
-    After the verify step the screen is locked again, moved by each
-    receiver's mean phase error over the probes (``Probed.bias``), and the
-    estimate is the measured matrix with the output phases read then.
-    ``on_slice`` publishes the feedback while the mesh locks.
+    After the verify step come the refinement passes (``refine``); then the
+    screen is locked again, moved by each receiver's mean phase error over
+    the probes (``Probed.bias``), and the estimate is the measured matrix
+    with the output phases read then. ``on_slice`` publishes the feedback
+    while the mesh locks.
     """
     graph.changed_at = -1  # a chip started again counts from 0
+    graph.receiver_fit = None  # Eq. 4 until this program's verify step fits the receivers
     # A large graph's chip starts only once every section and observer is
     # connected, which can take minutes.
     await graph.until(lambda: graph.monitor.latest_sample >= 0, timeout_s,
                       'waiting for the chip to publish', goal)
     await graph.ensure_dark()
+    if graph.screen:
+        # The screen's loops start active on a fresh graph and would chase their
+        # receivers while the mesh locks, their heat moving the last column.
+        await graph.hold_at({s: 0.0 for s in graph.screen})
     start = graph.monitor.latest_sample
     passes = 0
     if planner.acquisition == 'columns':
@@ -71,28 +82,68 @@ async def program_mesh(graph: GraphClient, planner: Planner, unitary: np.ndarray
     samples_to_lock = max(0, locked - start)
     mesh = planner.estimate_unitary(plan, {s: graph.monitor.pr_mean(s)
                                            for s in graph.mesh_sections})
-    offsets, calibrated = await calibrate_receivers(graph, phases, plan, planner.planned_on,
-                                                    goal)
+    calibration = await calibrate_receivers(graph, phases, plan, planner.planned_on, goal)
     screen = None
     if graph.screen:
-        screen = await lock_screen(graph, unitary, plan, offsets, goal=goal)
-    programmed = Programmed(unitary, phases, plan, offsets, -1, screen, calibrated)
-    probed = None
+        screen = await lock_screen(graph, unitary, plan, calibration.offsets, goal=goal)
+    programmed = Programmed(unitary, phases, plan, calibration.offsets, -1, screen,
+                            calibration.sample)
+    probed, measured, kept = None, (), 0
     if graph.structure.input_stage == 'modulators':
         probed = await verify_mesh(graph, unitary, int(graph.param('verify_probes')),
                                    int(graph.param('verify_samples')), goal)
+        if graph.structure.receiver_ids and graph.param('fitted_receivers'):
+            graph.receiver_fit = probed.receivers
+            programmed.receiver_offsets = calibration.read_again(graph)
+            probed = probed.read_through_fit()
+        probed, measured, kept = await refine(graph, planner, programmed, probed, goal)
         mesh = probed.verification.measured
-        if screen is not None:
-            # The refinement: the screen takes out each receiver's mean error on the probes.
-            programmed.screen = await lock_screen(graph, unitary, plan, offsets, screen,
-                                                  probed.bias(unitary, offsets), goal)
+        if programmed.screen is not None:
+            # The screen takes out each receiver's mean error on the probes.
+            offsets = programmed.receiver_offsets
+            programmed.screen = await lock_screen(
+                graph, unitary, programmed.plan, offsets, programmed.screen,
+                probed.bias(unitary, offsets), goal)
         else:
-            await graph.lock(plan, timeout_s, goal)
+            await graph.lock(programmed.plan, timeout_s, goal)
     mesh = output_phased(mesh, programmed)
     programmed.locked_sample = graph.monitor.latest_sample
     estimate = fidelity(unitary, mesh), fidelity_free_output_phases(unitary, mesh)
     verified = None if probed is None else probed.verification
-    return ProgramOutcome(programmed, samples_to_lock, *estimate, verified, passes)
+    return ProgramOutcome(programmed, samples_to_lock, *estimate, verified, passes,
+                          measured, kept)
+
+
+async def refine(graph: GraphClient, planner: Planner, programmed: Programmed,
+                 probed: Probed, goal: object = None
+                 ) -> tuple[Probed, tuple[float, ...], int]:
+    """Re-plan the mesh for the mismatch measured, ``refine_passes`` times at most.
+
+    Each pass programs ``refined_target`` (the last target plus the target's
+    difference from the matrix measured), re-locks (the screen in rounds, as
+    ever) and verifies on new probes. A pass that does not raise the fidelity
+    measured (output phases free) is undone and ends the refinement, so noise
+    cannot make the mesh worse. Returns the measurement kept, every fidelity
+    measured and the passes kept; ``programmed`` holds the plan kept.
+    """
+    probes, samples = int(graph.param('verify_probes')), int(graph.param('verify_samples'))
+    unitary, target = programmed.unitary, programmed.unitary
+    measured, kept = [probed.verification.fidelity], 0
+    for draw in range(1, int(graph.param('refine_passes')) + 1):
+        target = refined_target(unitary, target, probed.verification.measured)
+        before = programmed.phases, programmed.plan
+        programmed.phases, programmed.plan = planner.replan(target, *before)
+        programmed.screen = await relock(graph, programmed.plan, programmed.screen,
+                                         programmed.receiver_offsets, goal)
+        candidate = await verify_mesh(graph, unitary, probes, samples, goal, draw)
+        measured.append(candidate.verification.fidelity)
+        if measured[-1] <= max(measured[:-1]):
+            programmed.phases, programmed.plan = before
+            programmed.screen = await relock(graph, programmed.plan, programmed.screen,
+                                             programmed.receiver_offsets, goal)
+            break
+        probed, kept = candidate, draw
+    return probed, tuple(measured), kept
 
 
 def fill_program_result(result: ProgramMesh.Result, outcome: ProgramOutcome,
@@ -122,6 +173,11 @@ def fill_program_result(result: ProgramMesh.Result, outcome: ProgramOutcome,
         screen_text += ')'
     how = (f'measured with {verified.n_probes} probes' if verified is not None
            else 'estimated from the sections')
+    tried = len(outcome.measured_fidelities) - 1
+    if tried > 0:
+        steps = ' -> '.join(f'{f:.6f}' for f in outcome.measured_fidelities)
+        screen_text += (f'; refinement passes kept {outcome.refinements_kept} of {tried} '
+                        f'(fidelity measured {steps}, output phases free)')
     columns = (f' column by column ({outcome.acquisition_passes} passes)'
                if outcome.acquisition_passes else '')
     result.message = (f'locked {n_sections} sections{columns} in '
@@ -133,7 +189,12 @@ def fill_program_result(result: ProgramMesh.Result, outcome: ProgramOutcome,
 
 def fill_plan(result: ProgramMesh.Result, plan: ProgrammingPlan,
               programmed: Programmed | None) -> None:
-    """Fill the plan's part of a program result (every outcome reports it)."""
+    """Fill the plan's part of a program result (every outcome reports it).
+
+    After a successful program, the plan in force (a refinement re-plans).
+    """
+    if programmed is not None:
+        plan = programmed.plan
     result.calibration_real = [float(v) for v in np.real(plan.calibration_vector)]
     result.calibration_imag = [float(v) for v in np.imag(plan.calibration_vector)]
     result.min_observability = plan.min_observability

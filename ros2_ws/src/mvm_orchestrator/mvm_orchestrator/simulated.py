@@ -18,15 +18,15 @@ from types import SimpleNamespace
 from typing import Any, Callable
 
 import numpy as np
-from photonic_mesh.chip import Chip
+from photonic_mesh.chip import Chip, GENERATOR_SECTION
 from photonic_mesh.closed_loop import ClosedLoop, controller_config, set_laser_for_plan
 from photonic_mesh.metrics import fidelity, fidelity_free_output_phases
 from photonic_mesh.mvm import combined_errors, MvmErrors
+from photonic_mesh.verify import ReceiverFit
 
-from .analysis import measure
+from .analysis import measure, Reading
 from .bringup import characterise
 from .errors import OrchestratorError
-from .analysis import Reading
 from .parameters import parameter_table
 from .operations import ComposedOperations
 from .planning import Planner
@@ -53,6 +53,7 @@ class _Monitor:
         graph, bank = self._graph, self._graph.loop.bank
         return {s: SimpleNamespace(sample=self.latest_sample, heater_power_w=bank.power[i],
                                    measured_pr=bank.last_pr[i], target_pr=bank.target[i],
+                                   amplitude=float(graph.loop.last_amplitude[i]),
                                    slope=int(bank.slope[i]), locked=bool(bank.locked[i]),
                                    saturated=bool(bank.saturated[i]),
                                    active=bool(bank.active[i]))
@@ -93,10 +94,11 @@ class SimulatedGraph(ComposedOperations):
                                sections=chip.structure.all_sections, noise_aware=False)
         self.index = {s: i for i, s in enumerate(self.loop.section_ids)}
         self.pr_sections = self.structure.section_ids
-        self.mesh_sections = tuple(s for s in self.pr_sections if s != 'gen_r0_psi')
+        self.mesh_sections = tuple(s for s in self.pr_sections if s != GENERATOR_SECTION)
         self.screen = self.structure.screen_section_ids
         self.targets: dict[str, tuple[float, int]] = {}
         self.changed_at = -1
+        self.receiver_fit: ReceiverFit | None = None
         self.logger = SimpleNamespace(info=lambda text: None, warning=lambda text: None)
         self._params = {name: default for name, default, _ in parameter_table()}
         self._params.update(parameters or {})
@@ -202,7 +204,8 @@ class SimulatedGraph(ComposedOperations):
                        mean[:self.structure.n_transparent])
 
     def measure(self, reading: Reading) -> tuple[np.ndarray, np.ndarray]:
-        return measure(reading.outputs_a, reading.receivers_a, *self.monitor.dark())
+        return measure(reading.outputs_a, reading.receivers_a, *self.monitor.dark(),
+                       self.receiver_fit)
 
 
 @dataclass(frozen=True)

@@ -7,14 +7,15 @@ No rclpy: the procedures drive a ``GraphClient``.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any, TYPE_CHECKING
 
 import numpy as np
 from photonic_interfaces.srv import Verify
 from photonic_mesh.metrics import fidelity
 from photonic_mesh.mvm import phase_bias, with_output_phases
-from photonic_mesh.verify import compare, probe_vectors, reconstruct, Verification
+from photonic_mesh.verify import (compare, probe_vectors, ReceiverFit,
+                                  reconstruct_with_receivers, Verification)
 
 from .calibration import relock
 from .errors import OrchestratorError
@@ -30,9 +31,17 @@ class Probed:
 
     verification: Verification
     applied: np.ndarray      # (K, N) the probes as applied
-    chi: np.ndarray          # (K, N - 1) raw receiver phases (Eq. 4, offsets kept)
+    chi: np.ndarray          # (K, N - 1) raw receiver phases as read (offsets kept)
     first: int
     last: int
+    receivers: ReceiverFit   # the receivers' constants fitted on the probes
+    outputs: np.ndarray      # (K, N) output detector currents, dark subtracted
+    receiver_currents: np.ndarray  # (K, N - 1, 4) gp, gm, hp, hm, dark subtracted
+
+    def read_through_fit(self) -> 'Probed':
+        """Return the same probes with their phases read through the fitted receivers."""
+        chi = self.receivers.phases(self.outputs.T, self.receiver_currents.transpose(1, 2, 0))
+        return replace(self, chi=chi.T)
 
     def bias(self, unitary: np.ndarray, offsets: np.ndarray) -> np.ndarray:
         """Each receiver's mean phase error of the measured matrix (``phase_bias``)."""
@@ -41,15 +50,18 @@ class Probed:
 
 
 async def verify_mesh(graph: GraphClient, unitary: np.ndarray, probes: int, average: int,
-                      goal: Any = None) -> Probed:
+                      goal: Any = None, draw: int = 0) -> Probed:
     """Measure the realised matrix with probe inputs (loops held).
 
-    Leaves the loops held and the last probe applied: the caller re-locks.
+    ``draw`` picks another set of probes for the same seed (0: the seed's
+    own). Leaves the loops held and the last probe applied: the caller
+    re-locks.
     """
     if graph.structure.input_stage != 'modulators':
         raise OrchestratorError('verify needs a chip with input modulators (a mesh chip); '
                                 'the paper chip makes its input with the psi loop')
-    rng = np.random.default_rng(int(graph.param('seed')))
+    seed = int(graph.param('seed'))
+    rng = np.random.default_rng([seed, draw] if draw else seed)
     vectors = probe_vectors(graph.structure.layout.n_modes, rng, probes or None)
     await graph.set_active(graph.mesh_sections + graph.screen, False)
     dark_outputs, dark_receivers = graph.monitor.dark()
@@ -66,10 +78,11 @@ async def verify_mesh(graph: GraphClient, unitary: np.ndarray, probes: int, aver
         receivers.append(reading.receivers_a - dark_receivers)
         chi.append(graph.measure(reading)[1])
     # Readings are (4, n_receivers) per probe; reconstruct wants (n_rx, 4, K).
-    measured = reconstruct(np.array(applied).T, np.array(outputs).T,
-                           np.array(receivers).transpose(2, 1, 0))
+    currents = np.array(receivers).transpose(0, 2, 1)
+    measured, fit = reconstruct_with_receivers(np.array(applied).T, np.array(outputs).T,
+                                               currents.transpose(1, 2, 0))
     return Probed(compare(unitary, measured, len(applied)), np.array(applied), np.array(chi),
-                  first, last)
+                  first, last, fit, np.array(outputs), currents)
 
 
 async def verify_programmed(graph: GraphClient, programmed: Programmed, probes: int,

@@ -12,6 +12,7 @@ from types import SimpleNamespace
 
 import numpy as np
 from photonic_mesh.chip import Chip, make_structure
+from photonic_mesh.metrics import fidelity_free_output_phases
 from photonic_mesh.profiles import IDEAL
 import pytest
 
@@ -237,7 +238,7 @@ def test_the_screens_refinement_takes_out_each_receivers_mean_phase_error():
     async def run():
         await graph.ensure_dark()
         await graph.lock(plan, 10.0)
-        offsets, _ = await calibrate_receivers(graph, phases, plan, couplers_only)
+        offsets = (await calibrate_receivers(graph, phases, plan, couplers_only)).offsets
         screen = await lock_screen(graph, target, plan, offsets)
         before = await mean_errors(offsets, screen)
         probed = await verify_mesh(graph, target, 0, 1)
@@ -252,3 +253,75 @@ def test_the_screens_refinement_takes_out_each_receivers_mean_phase_error():
     assert np.allclose(bias, before, atol=0.01)
     assert np.max(np.abs(left)) < 1e-3                    # on the same input, moved exactly
     assert np.max(np.abs(after)) < np.max(np.abs(before)) / 5
+
+
+def _planned_without_arms(n: int, seed: int):
+    """Plan a noiseless chip for its couplers but not its arms' 0.3 dB imbalance."""
+    from dataclasses import replace
+    from scipy.stats import unitary_group
+    chip = Chip.mesh(n, 'clements', IDEAL.with_changes(coupler_error_rad=0.03,
+                                                       arm_imbalance_db=0.3),
+                     np.random.default_rng(seed))
+    truth = chip.passive_truth()
+    couplers_only = replace(truth, arm_transmission=np.ones_like(truth.arm_transmission))
+    target = unitary_group.rvs(n, random_state=seed)
+    planner = Planner(chip.structure, 'mesh')
+    phases, plan = planner.plan(target, 'clements', 0, couplers_only)
+    return chip, target, planner, phases, plan
+
+
+def _program(graph, planner, target, phases, plan):
+    from mvm_orchestrator.program import program_mesh
+    return asyncio.run(program_mesh(graph, planner, target, phases, plan, 10.0, None,
+                                    lambda: None))
+
+
+def test_refinement_replans_for_the_mismatch_measured_and_gains_fidelity():
+    """A refinement re-plans for what verify measured and comes as close as the losses allow.
+
+    Planned on a model without the arms' imbalance the mesh misses its target;
+    the best it can do is the fit on the true model (an oracle only the test has).
+    """
+    from photonic_mesh.correction import fit_phases
+    results = {}
+    for passes in (0, 2):
+        chip, target, planner, phases, plan = _planned_without_arms(4, 4)
+        graph = SimulatedGraph(chip, {'refine_passes': passes}, lock_average=1)
+        outcome = _program(graph, planner, target, phases, plan)
+        truth = fidelity_free_output_phases(target, chip.truth().unitary)
+        results[passes] = outcome, truth
+    (plain, plain_truth), (refined, refined_truth) = results[0], results[2]
+    assert plain.measured_fidelities == (pytest.approx(plain_truth, abs=1e-6),)
+    assert 1 - plain_truth > 1e-3                             # the error the test is about
+    assert refined.refinements_kept >= 1
+    assert list(refined.measured_fidelities[:2]) == sorted(refined.measured_fidelities[:2])
+    best = fit_phases(target, chip.passive_truth()).model_fidelity
+    assert best - refined_truth < 0.05 * (best - plain_truth)
+    assert refined.estimated_fidelity_free_output_phases == pytest.approx(refined_truth,
+                                                                          abs=1e-6)
+    assert refined.programmed.plan is not plain.programmed.plan
+
+
+def test_a_refinement_that_measures_worse_is_undone(monkeypatch):
+    import mvm_orchestrator.program as program
+    chip, target, planner, phases, plan = _planned_without_arms(4, 5)
+    graph = SimulatedGraph(chip, {'refine_passes': 3}, lock_average=1)
+    real_verify = program.verify_mesh
+    calls = []
+
+    async def worse_each_time(*args, **kwargs):
+        probed = await real_verify(*args, **kwargs)
+        calls.append(args[-1] if len(args) > 5 else 0)
+        fake = replace(probed.verification, fidelity=0.99 - 0.01 * len(calls))
+        return replace(probed, verification=fake)
+
+    from dataclasses import replace
+    monkeypatch.setattr(program, 'verify_mesh', worse_each_time)
+    outcome = _program(graph, planner, target, phases, plan)
+    assert outcome.refinements_kept == 0
+    assert outcome.measured_fidelities == pytest.approx((0.98, 0.97))
+    assert outcome.programmed.plan is plan and outcome.programmed.phases is phases
+    # Back on the first plan's targets, locked.
+    bank = graph.loop.bank
+    for t in plan.targets:
+        assert bank.target[graph.index[t.section_id]] == pytest.approx(t.target_pr)

@@ -19,7 +19,9 @@ so its own stage only corrects. The other columns hold their heaters.
 Heat spreads: moving column ``c``'s heaters shifts the held ones beside it
 (thermal crosstalk), and a column locked on shifted inputs sits off its
 plan. So the columns are swept again until a whole pass moves no heater by
-more than ``settle_rad``; each pass moves what the last one's crosstalk
+more than ``settle_rad`` as its own reading sees it (``pass_move``: a
+heater at its sinusoid's extremum changes nothing at first order, and its
+lock leaves it anywhere over a wide range); each pass moves what the last one's crosstalk
 caused, so passes shrink by about ten times each on the paper profile. After
 the first pass, heaters near either end of their range move a period
 inwards, so no later correction wraps one (a wrap is a period of heat).
@@ -176,3 +178,27 @@ class AcquisitionResult:
     largest_moves_rad: tuple[float, ...]
     stage_ticks: tuple[tuple[int, ...], ...]
     locked: bool
+
+
+def reading_weights(prs: ArrayLike, amplitudes: ArrayLike) -> FloatArray:
+    """Each section's slope where it sits, over the steepest a PR can have (1/2).
+
+    ``PR = 1/2 + A sin x`` has slope ``sqrt(A^2 - (PR - 1/2)^2)``: 1 at the
+    steepest point of a full-contrast section, 0 at an extremum or without light.
+    """
+    pr = np.asarray(prs, dtype=float)
+    amplitude = np.asarray(amplitudes, dtype=float)
+    slope = np.sqrt(np.clip(amplitude ** 2 - (pr - 0.5) ** 2, 0.0, None))
+    return np.nan_to_num(np.clip(2 * slope, 0.0, 1.0))
+
+
+def pass_move(before_w: ArrayLike, after_w: ArrayLike, weights: ArrayLike,
+              power_per_2pi_w: float) -> tuple[float, int]:
+    """Return a pass's largest heater move (rad) as its section reads it, and its index.
+
+    ``weights`` are ``reading_weights`` at the end of each section's own stage.
+    """
+    moved = (np.abs(np.asarray(after_w, float) - np.asarray(before_w, float))
+             * np.asarray(weights, float) * 2 * np.pi / power_per_2pi_w)
+    worst = int(np.argmax(moved))
+    return float(moved[worst]), worst

@@ -14,7 +14,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .acquisition import AcquisitionResult, ColumnAcquisition, column_plans, off_edges, \
-    weakest_stage_slope
+    pass_move, reading_weights, weakest_stage_slope
 from .chip import Chip, SectionWiring
 from .control import ControllerConfig, Measurement, SectionBank
 from .correction import PassiveModel, phases_for, plan_device_targets
@@ -85,6 +85,7 @@ class ClosedLoop:
         self.noise_aware = noise_aware
         self.ticks = 0
         self.last_pr = np.full(len(self.sections), np.nan)
+        self.last_amplitude = np.zeros(len(self.sections))
         self.last_currents = np.full(len(chip.detector_ids), np.nan)
 
     @property
@@ -116,6 +117,7 @@ class ClosedLoop:
         self.voltages[self._heater_of_section] = self.chip.heater_voltages_for_powers(powers)
         self.ticks += 1
         self.last_pr = pr
+        self.last_amplitude = amplitude
         self.last_currents = currents
         return pr
 
@@ -142,8 +144,8 @@ def acquire_by_columns(loop: ClosedLoop, plans: tuple[ProgrammingPlan, ...],
     """
     chip, bank = loop.chip, loop.bank
     groups = chip.layout.column_groups
-    to_phase = 2 * np.pi / bank.config.power_per_2pi_w
     start_ticks = loop.ticks
+    weights = np.ones(len(bank.active))
     moves: list[float] = []
     stages: list[tuple[int, ...]] = []
     settled = False
@@ -168,12 +170,13 @@ def acquire_by_columns(loop: ClosedLoop, plans: tuple[ProgrammingPlan, ...],
                     break
                 loop.tick()
             ticks.append(loop.ticks - stage_start)
+            weights[this] = reading_weights(loop.last_pr, loop.last_amplitude)[this]
         bank.active[:] = False
         if not moves:
             loop.set_powers(off_edges(bank.power, bank.config.power_per_2pi_w,
                                       bank.config.p_max_w, settings.edge_margin))
         stages.append(tuple(ticks))
-        moves.append(float(np.max(np.abs(bank.power - before))) * to_phase)
+        moves.append(pass_move(before, bank.power, weights, bank.config.power_per_2pi_w)[0])
         settled = locked and moves[-1] <= settings.settle_rad
         if settled:
             break

@@ -90,6 +90,13 @@ class ControllerConfig:
     # over the extremum (see SectionBank._branch_jumps).
     branch_jump: bool = False
     branch_min_step_rad: float = 0.05
+    # Sine law: a section whose error changes sign on damping_flips samples in
+    # a row without halving (beyond its lock threshold) overshoots; its gain
+    # halves, down to damping_floor of the law's, and grows back by 1.25 per
+    # sample while the error keeps its sign (SectionBank._damping). A floor
+    # of 1 turns it off.
+    damping_floor: float = 0.05
+    damping_flips: int = 3
 
     def __post_init__(self) -> None:
         if self.law not in LAWS:
@@ -99,6 +106,10 @@ class ControllerConfig:
             raise ValueError('sine gains must lie in (0, 1.9]: above 2 the loop is unstable')
         if self.integral_gain <= 0:
             raise ValueError('integral_gain must be positive (W/s per unit PR error)')
+        if not 0 < self.damping_floor <= 1 or self.damping_flips < 1:
+            raise ValueError(f'damping_floor is {self.damping_floor} and damping_flips '
+                             f'{self.damping_flips}: the floor must lie in (0, 1] (1: no '
+                             'damping) and the flips be >= 1')
         if not 0 < self.tolerance < 0.5 or self.lock_samples < 1 or self.lock_average < 1:
             raise ValueError('tolerance must lie in (0, 0.5); lock_samples and lock_average '
                              'must be >= 1')
@@ -216,6 +227,10 @@ class SectionBank:
         self._heat = np.zeros(n)
         self._settling = np.zeros(n, dtype=np.int64)
         self._last_step = np.zeros(n)
+        # Oscillation damping: each section's gain factor and its last error.
+        self.damping = np.ones(n)
+        self._last_error = np.full(n, np.nan)
+        self._flips = np.zeros(n, dtype=np.int64)
 
     def _reset_sweep(self, where: NDArray[np.bool_]) -> None:
         self._sweep[where] = 0.0
@@ -264,6 +279,9 @@ class SectionBank:
         self._error_sign[fresh] = 0.0
         self._variance[fresh] = np.inf
         self._last_step[fresh] = 0.0
+        self.damping[fresh] = 1.0
+        self._last_error[fresh] = np.nan
+        self._flips[fresh] = 0
 
     def update(self, pr: ArrayLike, amplitude: ArrayLike, dt: float,
                pr_noise: ArrayLike | None = None) -> FloatArray:
@@ -281,6 +299,7 @@ class SectionBank:
             self.lock_threshold = np.maximum(
                 cfg.tolerance, cfg.lock_sigmas * noise / np.sqrt(cfg.lock_average))
         self._count_lock(error)
+        self._damping(error)
         base = self._seen_power(dt)
         if cfg.law == 'integral':
             phase_step = (cfg.integral_gain * self.slope * error * dt
@@ -345,6 +364,33 @@ class SectionBank:
             within = np.zeros(error.shape, dtype=bool)
         self.locked_count = np.where(within, self.locked_count + 1, 0)
 
+    def _damping(self, error: FloatArray) -> None:
+        """Halve the gain of sections that overshoot; let it grow back while they do not.
+
+        Each sine step aims at its own target as if the rest of the mesh
+        stood still. Sections that read the same light (an MZI's two, or one
+        and the MZIs it feeds) all correct it at once, and where their
+        readings depend strongly on each other, or where the amplitude it
+        reads is well below its slope's, it overshoots: the error flips sign
+        every sample and never shrinks (a period-2 cycle). One flip is a
+        transient (upstream moved), so only a run of them counts; within the
+        lock threshold a flip is noise and changes nothing.
+        """
+        cfg = self.config
+        if cfg.damping_floor >= 1:
+            return
+        last = self._last_error
+        beyond = (np.abs(error) > self.lock_threshold) & (np.abs(last) > self.lock_threshold)
+        flipped = (self.active & beyond & (error * last < 0)
+                   & (np.abs(error) > 0.5 * np.abs(last)))
+        self._flips = np.where(flipped, self._flips + 1, 0)
+        cycling = self._flips >= cfg.damping_flips
+        kept = self.active & beyond & (error * last > 0)
+        factor = np.where(cycling, 0.5, np.where(kept, 1.25, 1.0))
+        self.damping = np.clip(self.damping * factor, cfg.damping_floor, 1.0)
+        self._flips = np.where(cycling, 0, self._flips)
+        self._last_error = np.where(self.active, error, np.nan)
+
     def _handle_unreachable(self, error: FloatArray, phase_step: FloatArray,
                             amplitude: FloatArray, base: FloatArray) -> FloatArray:
         cfg = self.config
@@ -403,7 +449,7 @@ class SectionBank:
         a_eff = self._effective_amplitude(pr, amplitude)
         phase_error = self.slope * (np.arcsin((self.target - 0.5) / a_eff)
                                     - np.arcsin((pr - 0.5) / a_eff))
-        gain = np.where(self.locked, cfg.locked_sine_gain, cfg.sine_gain)
+        gain = np.where(self.locked, cfg.locked_sine_gain, cfg.sine_gain) * self.damping
         if lagged:
             gain = np.minimum(gain, cfg.lagged_sine_gain)
         if noise is not None:

@@ -160,18 +160,25 @@ class PhaseFit:
 
 
 def fit_phases(unitary: ArrayLike, model: PassiveModel, topology: str = 'clements',
-               max_iterations: int = 50) -> PhaseFit:
+               max_iterations: int = 50, start: MeshPhases | None = None) -> PhaseFit:
     r"""Phases that best realise ``unitary`` on ``model``, output phases included.
 
     Minimises ``|| s D(delta) M(theta, phi) - U ||_F^2`` (Levenberg-Marquardt)
     over every ``theta``, ``phi``, ``delta`` and a real scale ``s`` (a loss
-    common to all paths is not programmable), starting from the ideal
-    decomposition. The Jacobian is exact: a site's derivative is
+    common to all paths is not programmable), starting from ``start`` or the
+    ideal decomposition (a small change of target then keeps every phase
+    near where it was, even at sites whose ``phi`` the target barely fixes).
+    The Jacobian is exact: a site's derivative is
     ``L[:, r:r+2] dT R[r:r+2, :]`` with ``L``, ``R`` the products of the
     columns after and before it.
     """
     target = check_unitary(unitary)
-    start = decompose(target, topology)
+    if start is None:
+        start = decompose(target, topology)
+    elif start.layout.topology != topology or start.layout.n_modes != target.shape[0]:
+        raise ValueError(f'start phases are for a {start.layout.n_modes}-mode '
+                         f'{start.layout.topology} mesh, the target is a '
+                         f'{target.shape[0]}-mode {topology} one')
     layout = start.layout
     n, n_sites = layout.n_modes, len(layout.sites)
     rows = layout.rows
@@ -234,6 +241,28 @@ def fit_phases(unitary: ArrayLike, model: PassiveModel, topology: str = 'clement
     overlap = abs(np.trace(target.conj().T @ realised)) ** 2
     fid = float(overlap / (np.linalg.norm(target) ** 2 * np.linalg.norm(realised) ** 2))
     return PhaseFit(phases, fid, int(result.nfev))
+
+
+def refined_target(unitary: ArrayLike, programmed: ArrayLike, measured: ArrayLike
+                   ) -> ComplexArray:
+    r"""Return the target to program next so the mesh realises ``unitary`` (a fixed-point step).
+
+    ``measured`` is what the mesh realised when ``programmed`` was its
+    target (the verify step's matrix, any output phases). Its error against
+    ``unitary`` comes mostly from the passive model's own error, which
+    barely changes with the target, so programming ``programmed + (U - M)``,
+    with ``M`` scaled to ``unitary``'s norm and its rows phased to it, takes
+    that error out; the nearest unitary (polar factor) is returned.
+    """
+    u = check_unitary(unitary)
+    t = check_unitary(programmed)
+    m = np.asarray(measured, dtype=complex)
+    if m.shape != u.shape:
+        raise ValueError(f'measured matrix is {m.shape}, the target {u.shape}')
+    m = m / np.linalg.norm(m) * np.linalg.norm(u)
+    m = np.exp(-1j * np.angle(np.sum(m * u.conj(), axis=1)))[:, None] * m
+    left, _, right = np.linalg.svd(t + u - m)
+    return left @ right
 
 
 def phases_for(unitary: ArrayLike, topology: str, model: PassiveModel | None = None

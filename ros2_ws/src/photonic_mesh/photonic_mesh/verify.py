@@ -16,6 +16,10 @@ up to one phase; ``M`` and those phases are found by alternating least
 squares on ``y_k = c_k M x_k``. ``M`` is ``D U`` for an unknown diagonal of
 output phases (the hybrids' and the screen's), which the fidelity with
 output phases free does not see.
+
+The receivers' fitted constants (``ReceiverFit``) also read later inputs'
+phases straight, where Eq. 4's atan2 bends them by the quadrature error
+and the imbalance (tens of mrad on the paper profile).
 """
 
 from __future__ import annotations
@@ -45,6 +49,52 @@ class Verification:
     amplitude_errors: FloatArray
     phase_errors: FloatArray
     n_probes: int
+
+
+@dataclass(frozen=True)
+class ReceiverFit:
+    """Each receiver's constants, fitted on the probes: ``I = a_I S + Re(c_I z)``, same for Q.
+
+    ``I`` and ``Q`` are in units of ``scale`` (A per unit of the output
+    detectors' ``|y_m y_{m+1}|``), ``S`` the pair's output detector sum.
+    """
+
+    scale: FloatArray
+    a_i: FloatArray
+    a_q: FloatArray
+    c_i: ComplexArray
+    c_q: ComplexArray
+
+    def _z(self, i_n: FloatArray, q_n: FloatArray, total: FloatArray) -> ComplexArray:
+        """Invert each receiver's 2x2 map: ``[I - a_I S, Q - a_Q S] = A [Re z, Im z]``."""
+        c_i, c_q = self.c_i, self.c_q
+        shape = (-1,) + (1,) * (i_n.ndim - 1)
+        det = (c_i.real * -c_q.imag) - (-c_i.imag * c_q.real)
+        det = np.where(np.abs(det) > 1e-12, det, 1e-12).reshape(shape)
+        ri = i_n - self.a_i.reshape(shape) * total
+        rq = q_n - self.a_q.reshape(shape) * total
+        re = (-c_q.imag.reshape(shape) * ri + c_i.imag.reshape(shape) * rq) / det
+        im = (-c_q.real.reshape(shape) * ri + c_i.real.reshape(shape) * rq) / det
+        return re + 1j * im
+
+    def phases(self, powers: ArrayLike, receivers: ArrayLike) -> FloatArray:
+        """Raw receiver phases with imbalance and quadrature error taken out.
+
+        ``powers`` are the output detectors' dark-subtracted currents (``(n,)``
+        or ``(n, K)``), ``receivers`` each receiver's ``gp, gm, hp, hm``
+        (``(n - 1, 4)`` or ``(n - 1, 4, K)``). The I channel's rotation is kept,
+        so an ideal receiver reads exactly what Eq. 4 gives, offset and all.
+        """
+        p = np.asarray(powers, dtype=float)
+        rx = np.asarray(receivers, dtype=float)
+        if rx.shape[0] != self.scale.size or p.shape[0] != self.scale.size + 1:
+            raise ValueError(f'the fit is for {self.scale.size} receivers; got readings of '
+                             f'{rx.shape[0]} receivers and {p.shape[0]} outputs')
+        shape = (-1,) + (1,) * (p.ndim - 1)
+        scale = self.scale.reshape(shape)
+        z = self._z((rx[:, 2] - rx[:, 3]) / scale, (rx[:, 0] - rx[:, 1]) / scale,
+                    p[:-1] + p[1:])
+        return np.angle(z * np.exp(1j * np.angle(self.c_i)).reshape(shape))
 
 
 def probe_vectors(n_modes: int, rng: np.random.Generator, count: int | None = None
@@ -97,7 +147,13 @@ def _fit_matrix(inputs: ComplexArray, outputs: ComplexArray, iterations: int = 5
 
 def reconstruct(inputs: ArrayLike, powers: ArrayLike, receivers: ArrayLike,
                 iterations: int = 60) -> ComplexArray:
-    """Measured matrix from probe inputs and readings.
+    """Measured matrix from probe inputs and readings (``reconstruct_with_receivers``)."""
+    return reconstruct_with_receivers(inputs, powers, receivers, iterations)[0]
+
+
+def reconstruct_with_receivers(inputs: ArrayLike, powers: ArrayLike, receivers: ArrayLike,
+                               iterations: int = 60) -> tuple[ComplexArray, ReceiverFit]:
+    """Measured matrix from probe inputs and readings, and the receivers' fitted constants.
 
     ``inputs`` ``(n, K)`` are the applied probes, ``powers`` ``(n, K)`` the
     output detectors' dark-subtracted currents, ``receivers`` ``(n - 1, 4, K)``
@@ -111,35 +167,30 @@ def reconstruct(inputs: ArrayLike, powers: ArrayLike, receivers: ArrayLike,
     # Scale the receivers' readings to the output detectors' units (a common
     # factor per receiver, which the fitted c absorbs).
     total = p[:-1] + p[1:]
-    # Start from an ideal receiver: I = Re z, Q = Im z (per unit of its scale).
-    c_i = np.ones(len(rx), dtype=complex)
-    c_q = np.full(len(rx), -1j)
-    a_i = np.zeros(len(rx))
-    a_q = np.zeros(len(rx))
     scale = np.sqrt(np.mean(i_read ** 2 + q_read ** 2, axis=1)
                     / np.maximum(np.mean(p[:-1] * p[1:], axis=1), 1e-300))
     i_n, q_n = i_read / scale[:, None], q_read / scale[:, None]
+    # Start from an ideal receiver: I = Re z, Q = Im z (per unit of its scale).
+    n_rx = len(rx)
+    fit = ReceiverFit(scale, np.zeros(n_rx), np.zeros(n_rx), np.ones(n_rx, dtype=complex),
+                      np.full(n_rx, -1j))
     matrix = np.zeros((p.shape[0], x.shape[0]), dtype=complex)
     z = None
     for _ in range(iterations):
-        # Invert each receiver's 2x2 map: [I - a_I S, Q - a_Q S] = A [Re z, Im z].
-        det = (c_i.real * -c_q.imag) - (-c_i.imag * c_q.real)
-        det = np.where(np.abs(det) > 1e-12, det, 1e-12)
-        ri = i_n - a_i[:, None] * total
-        rq = q_n - a_q[:, None] * total
-        re = (-c_q.imag[:, None] * ri + c_i.imag[:, None] * rq) / det[:, None]
-        im = (-c_q.real[:, None] * ri + c_i.real[:, None] * rq) / det[:, None]
-        matrix = _fit_matrix(x, _outputs(p, re + 1j * im, z))
+        matrix = _fit_matrix(x, _outputs(p, fit._z(i_n, q_n, total), z))
         predicted = matrix @ x
         z = predicted[:-1] * predicted[1:].conj()
         # Refit each receiver on the predicted z: I = a S + Re(c) Re z - Im(c) Im z.
-        for m in range(len(rx)):
+        constants = np.empty((4, n_rx), dtype=complex)
+        for m in range(n_rx):
             design = np.stack([total[m], z[m].real, -z[m].imag], axis=1)
             coef_i = np.linalg.lstsq(design, i_n[m], rcond=None)[0]
             coef_q = np.linalg.lstsq(design, q_n[m], rcond=None)[0]
-            a_i[m], c_i[m] = coef_i[0], coef_i[1] + 1j * coef_i[2]
-            a_q[m], c_q[m] = coef_q[0], coef_q[1] + 1j * coef_q[2]
-    return matrix
+            constants[:, m] = (coef_i[0], coef_q[0], coef_i[1] + 1j * coef_i[2],
+                               coef_q[1] + 1j * coef_q[2])
+        fit = ReceiverFit(scale, constants[0].real, constants[1].real, constants[2],
+                          constants[3])
+    return matrix, fit
 
 
 def compare(target: ArrayLike, measured: ArrayLike, n_probes: int) -> Verification:

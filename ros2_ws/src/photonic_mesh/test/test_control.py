@@ -292,7 +292,8 @@ def _noisy_plant(config, noise, samples, seed=0, target=0.3, with_noise=True):
 
 
 def test_a_noisy_section_averages_its_readings_instead_of_following_them():
-    config = ControllerConfig(law='sine', lock_average=10)
+    # Without the damping, which would also calm the plain loop's noise-driven flips.
+    config = ControllerConfig(law='sine', lock_average=10, damping_floor=1.0)
     aware, bank = _noisy_plant(config, 5e-3, 1500)
     plain, _ = _noisy_plant(config, 5e-3, 1500, with_noise=False)
     # The right phase for PR 0.3 on the positive slope.
@@ -420,3 +421,42 @@ def test_new_targets_for_some_sections_leave_the_others_locked():
     # The changed one counts afresh: its window holds no reading from before.
     bank.update([0.5, 0.3, 0.5], [0.5, 0.5, 0.5], 1e-3)
     assert list(bank.locked) == [True, False, True]
+
+
+def _underestimated_plant(config, samples, amplitude_seen=0.15):
+    """Run a sine plant of amplitude 1/2 whose amplitude reading says less (steps overshoot)."""
+    bank = SectionBank(config, 1)
+    bank.set_targets([0.55], [1])
+    bank.power[:] = 0.0
+    eta = 2 * np.pi / PERIOD
+    errors = []
+    for _ in range(samples):
+        pr = 0.5 + 0.5 * np.sin(0.3 + eta * bank.power[0])
+        errors.append(0.55 - pr)
+        bank.update([pr], [amplitude_seen], DT)
+    return np.array(errors), bank
+
+
+def test_a_section_whose_steps_overshoot_damps_its_gain_and_locks():
+    # The reading's slope is 3.5 times what the law assumes: 0.9 of the step
+    # it computes is 3.2 of the one it needs, and the error flips and grows.
+    undamped, bank = _underestimated_plant(ControllerConfig(law='sine', damping_floor=1.0), 300)
+    assert not bank.locked[0]
+    assert np.all(np.abs(undamped[-20:]) > 1e-3)
+    damped, bank = _underestimated_plant(ControllerConfig(law='sine'), 300)
+    assert bank.locked[0]
+    assert np.all(np.abs(damped[-20:]) < 1e-3)
+    assert bank.damping[0] < 1.0
+
+
+def test_damping_leaves_a_loop_that_does_not_overshoot_as_fast_as_before():
+    right, _ = _underestimated_plant(ControllerConfig(law='sine'), 60, amplitude_seen=0.5)
+    undamped, _ = _underestimated_plant(ControllerConfig(law='sine', damping_floor=1.0), 60,
+                                        amplitude_seen=0.5)
+    np.testing.assert_array_equal(right, undamped)
+    assert abs(right[-1]) < 1e-6
+
+
+def test_damping_floor_out_of_range_is_refused():
+    with pytest.raises(ValueError, match='damping_floor'):
+        ControllerConfig(damping_floor=0.0)

@@ -8,7 +8,7 @@ from photonic_mesh.characterisation import characterise_mesh
 from photonic_mesh.chip import Chip
 from photonic_mesh.closed_loop import ClosedLoop, controller_config, plan_for_unitary
 from photonic_mesh.correction import PassiveModel, fit_phases, model_unitary, \
-    plan_device_targets
+    plan_device_targets, refined_target
 from photonic_mesh.mesh import decompose, mesh_layout, mesh_unitary
 from photonic_mesh.metrics import fidelity_free_output_phases
 from photonic_mesh.profiles import IDEAL, PAPER
@@ -42,6 +42,42 @@ def test_fit_corrects_coupler_errors_that_the_ideal_phases_do_not() -> None:
     assert fit.model_fidelity > 1 - 1e-9
     realised = model_unitary(model, fit.phases.theta, fit.phases.phi)
     assert fidelity_free_output_phases(target, realised) > 1 - 1e-9
+
+
+def test_a_fit_started_from_nearby_phases_stays_near_them() -> None:
+    rng = np.random.default_rng(5)
+    model = _model(6, rng)
+    target = unitary_group.rvs(6, random_state=5)
+    first = fit_phases(target, model).phases
+    nudged = target @ np.diag(np.exp(1e-3j * np.arange(6)))
+    warm = fit_phases(nudged, model, start=first)
+    assert warm.model_fidelity > 1 - 1e-9
+    moved = np.angle(np.exp(1j * (np.concatenate([warm.phases.theta, warm.phases.phi])
+                                  - np.concatenate([first.theta, first.phi]))))
+    assert np.max(np.abs(moved)) < 0.05
+    with pytest.raises(ValueError, match='start phases are for a 4-mode'):
+        fit_phases(target, model, start=decompose(unitary_group.rvs(4, random_state=1)))
+
+
+def test_one_refinement_step_takes_out_an_error_that_barely_depends_on_the_target() -> None:
+    # The mesh realises its target plus a fixed error, behind any output phases and loss.
+    rng = np.random.default_rng(6)
+    target = unitary_group.rvs(8, random_state=6)
+    error = 0.02 * (rng.standard_normal((8, 8)) + 1j * rng.standard_normal((8, 8)))
+
+    def realised(programmed):
+        left, _, right = np.linalg.svd(programmed + error)
+        return 0.7 * np.diag(np.exp(1j * rng.uniform(0, 6, 8))) @ left @ right
+
+    before = realised(target)
+    programmed = refined_target(target, target, before)
+    assert np.allclose(programmed.conj().T @ programmed, np.eye(8), atol=1e-12)
+    after = realised(programmed)
+    assert 1 - fidelity_free_output_phases(target, before) > 2e-3
+    assert (1 - fidelity_free_output_phases(target, after)
+            < 0.05 * (1 - fidelity_free_output_phases(target, before)))
+    with pytest.raises(ValueError, match='measured matrix is'):
+        refined_target(target, target, before[:4, :4])
 
 
 def test_device_targets_on_an_ideal_model_are_the_ideal_targets() -> None:

@@ -9,7 +9,9 @@ from photonic_mesh.closed_loop import ClosedLoop, controller_config, lock_mesh, 
     plan_for_unitary, verify_mesh
 from photonic_mesh.metrics import fidelity_free_output_phases
 from photonic_mesh.profiles import IDEAL, PAPER
-from photonic_mesh.verify import compare, probe_vectors, reconstruct
+from photonic_mesh.mzi import receiver_chi
+from photonic_mesh.verify import compare, probe_vectors, reconstruct, \
+    reconstruct_with_receivers
 
 
 def _receiver_readings(outputs: np.ndarray, rng: np.random.Generator) -> np.ndarray:
@@ -35,6 +37,30 @@ def test_reconstruct_recovers_a_matrix_through_imperfect_receivers() -> None:
     result = compare(target, measured, probes.shape[1])
     assert np.max(np.abs(result.amplitude_errors)) < 1e-5
     assert np.max(np.abs(result.phase_errors)) < 1e-4
+
+
+def test_the_fitted_receivers_read_other_inputs_phases_without_eq_4s_bend() -> None:
+    target = unitary_group.rvs(5, random_state=2)
+    probes = probe_vectors(5, np.random.default_rng(2))
+    outputs = target @ probes
+    # The same receivers (same seed) read the probes and then 200 other inputs.
+    _, fit = reconstruct_with_receivers(probes, np.abs(outputs) ** 2,
+                                        _receiver_readings(outputs, np.random.default_rng(7)))
+    others = target @ probe_vectors(5, np.random.default_rng(3), 200)
+    readings = _receiver_readings(others, np.random.default_rng(7))
+    true = np.angle(others[:-1] * others[1:].conj())
+
+    def spread(chi):   # what is left after each receiver's constant offset
+        error = np.angle(np.exp(1j * (chi - true)))
+        centred = error - error.mean(axis=1, keepdims=True)
+        return np.max(np.abs(np.angle(np.exp(1j * centred))))
+    eq_4 = receiver_chi(*readings.transpose(1, 0, 2))
+    assert spread(eq_4) > 0.02                         # the bend the fit takes out
+    assert spread(fit.phases(np.abs(others) ** 2, readings)) < 1e-6
+    one = fit.phases(np.abs(others[:, 0]) ** 2, readings[:, :, 0])
+    np.testing.assert_allclose(one, fit.phases(np.abs(others) ** 2, readings)[:, 0])
+    with pytest.raises(ValueError, match='the fit is for 4 receivers'):
+        fit.phases(np.ones(4), readings[:3, :, 0])
 
 
 def test_reconstruct_is_not_fooled_into_the_target() -> None:
