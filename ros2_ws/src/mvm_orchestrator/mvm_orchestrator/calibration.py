@@ -154,13 +154,19 @@ async def _lock_screen_here(graph: GraphClient, screen: ScreenSetting, offsets: 
         await graph.set_targets(screen.targets)
         await graph.set_active(graph.screen, True)
         await graph.wait_settled(graph.screen, timeout, 'locking the output screen', goal)
-        chi, _ = await receiver_phases(graph, average, goal)
-        residual = wrap_phase(screen.goal_chi + offsets - chi)
-        screen.chi = chi - offsets
+        residual = await _read_screen(graph, screen, offsets, average, goal)
         if np.max(np.abs(residual)) <= SCREEN_TOLERANCE_RAD:
             break
         wanted = wanted + residual
     await graph.set_active(graph.screen, False)
+
+
+async def _read_screen(graph: GraphClient, screen: ScreenSetting, offsets: np.ndarray,
+                       average: int, goal: Any) -> np.ndarray:
+    """Read the receivers on the input applied into ``screen.chi``; return wanted minus read."""
+    chi, _ = await receiver_phases(graph, average, goal)
+    screen.chi = chi - offsets
+    return wrap_phase(screen.goal_chi - screen.chi)
 
 
 async def relock(graph: GraphClient, plan: ProgrammingPlan, screen: ScreenSetting | None,
@@ -180,9 +186,8 @@ async def relock(graph: GraphClient, plan: ProgrammingPlan, screen: ScreenSettin
     for _ in range(SCREEN_ROUNDS):
         await graph.set_active(graph.mesh_sections, False)
         await graph.set_input_vector(screen.vector)
-        chi, _ = await receiver_phases(graph, average, goal)
-        screen.chi = chi - offsets
-        if np.max(np.abs(wrap_phase(screen.goal_chi - screen.chi))) <= SCREEN_TOLERANCE_RAD:
+        residual = await _read_screen(graph, screen, offsets, average, goal)
+        if np.max(np.abs(residual)) <= SCREEN_TOLERANCE_RAD:
             await graph.lock(plan, timeout, goal)
             return screen
         await _lock_screen_here(graph, screen, offsets, goal)

@@ -102,11 +102,8 @@ class SimulatedGraph(ComposedOperations):
         self.logger = SimpleNamespace(info=lambda text: None, warning=lambda text: None)
         self._params = {name: default for name, default, _ in parameter_table()}
         self._params.update(parameters or {})
-        slot = {d: k for k, d in enumerate(chip.detector_ids)}
-        self.reading_slots = (
-            np.array([slot[d] for d in self.structure.output_detectors], dtype=int),
-            np.array([[slot[f'{r}_{k}'] for r in self.structure.receiver_ids]
-                      for k in ('gp', 'gm', 'hp', 'hm')], dtype=int).reshape(4, -1))
+        outputs, receivers = self.structure.reading_indices()
+        self.reading_slots = outputs, receivers.T      # a Reading's receivers are (4, n)
         self._screen_sections = [self.index[s] for s in self.screen]
         # Every screen heater (out_r0 has no loop), as the ground-truth log takes them.
         self._screen_heaters = [k for k, h in enumerate(self.structure.heater_ids)

@@ -147,6 +147,16 @@ class ChipStructure:
         return tuple(dict.fromkeys(d.rsplit('_', 1)[0] for d in self.detector_ids
                                    if d.startswith('rx_r')))
 
+    def reading_indices(self) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+        """Return the indices in ``detector_ids`` of the output detectors and receiver diodes.
+
+        The second is ``(n_receivers, 4)``: ``gp, gm, hp, hm`` per receiver.
+        """
+        slot = {d: k for k, d in enumerate(self.detector_ids)}
+        return (np.array([slot[d] for d in self.output_detectors], dtype=np.int64),
+                np.array([[slot[f'{r}_{k}'] for k in ('gp', 'gm', 'hp', 'hm')]
+                          for r in self.receiver_ids], dtype=np.int64).reshape(-1, 4))
+
     def detector_groups(self) -> dict[str, tuple[int, ...]]:
         """Detector indices by group, in detector order."""
         groups: dict[str, list[int]] = {}

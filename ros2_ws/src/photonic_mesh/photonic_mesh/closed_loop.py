@@ -192,10 +192,7 @@ def verify_mesh(loop: ClosedLoop, target: ArrayLike, rng: np.random.Generator,
     calibration vector is restored and the loops released afterwards.
     """
     chip = loop.chip
-    detector = {d: i for i, d in enumerate(chip.detector_ids)}
-    outputs = np.array([detector[d] for d in chip.structure.output_detectors])
-    receivers = np.array([[detector[f'{r}_{k}'] for k in ('gp', 'gm', 'hp', 'hm')]
-                          for r in chip.structure.receiver_ids])
+    outputs, receivers = chip.structure.reading_indices()
     calibration = chip.input_vector
     active = loop.bank.active.copy()
     loop.bank.active[:] = False
