@@ -15,8 +15,8 @@ procedures (bring-up, program, products) on the core's chip and loops
 without ROS (``mvm_orchestrator.simulated``): the same figures in seconds,
 for many seeds and 16 x 16, with no middleware timing and no bag.
 Run: ``python benchmarks/orchestrator_mvm.py [--sizes 4,8,16] [--profile paper]
-[--characterise] [--acquisition global|columns] [--seeds A-B] [--simulated]
-[--json PATH]``.
+[--characterise] [--acquisition global|columns] [--refine-passes K] [--seeds A-B]
+[--simulated] [--json PATH]``.
 """
 
 from __future__ import annotations
@@ -44,7 +44,7 @@ CONFIG = {
 
 def run(n_modes: int, profile: str, folder: Path, timeout_s: float,
         seeds: tuple[int, int] = (2, 4), characterise: bool = False,
-        acquisition: str = 'global') -> dict:
+        acquisition: str = 'global', refine_passes: int = 0) -> dict:
     """Run ``photonic mvm`` on an N x N config; returns its report (or the failure).
 
     ``seeds`` are the chip's and the Haar target's.
@@ -56,7 +56,8 @@ def run(n_modes: int, profile: str, folder: Path, timeout_s: float,
         config['orchestrator']['characterise'] = True
     config['orchestrator']['parameters'].update(bag_dir=str(folder / 'bags'),
                                                 run_name=f'bench{n_modes}_{seeds[0]}',
-                                                acquisition=acquisition)
+                                                acquisition=acquisition,
+                                                refine_passes=refine_passes)
     if profile == 'ideal':
         config['controllers']['parameters']['lock_average'] = 1
     if n_modes >= 16:
@@ -80,7 +81,8 @@ def run(n_modes: int, profile: str, folder: Path, timeout_s: float,
 
 
 def run_simulated(n_modes: int, profile: str, seeds: tuple[int, int] = (2, 4),
-                  characterise: bool = False, acquisition: str = 'global') -> dict:
+                  characterise: bool = False, acquisition: str = 'global',
+                  refine_passes: int = 0) -> dict:
     """Run what ``run`` does on the core's chip without ROS; the same report keys."""
     import numpy as np
     from photonic_cli.experiment import summary
@@ -98,7 +100,7 @@ def run_simulated(n_modes: int, profile: str, seeds: tuple[int, int] = (2, 4),
     try:
         result = run_experiment(
             chip, target, [v / np.linalg.norm(v) for v in vectors],
-            {'seed': seeds[1], 'acquisition': acquisition},
+            {'seed': seeds[1], 'acquisition': acquisition, 'refine_passes': refine_passes},
             bring_up=(3, 25, 4) if characterise else None,
             lock_average=1 if profile == 'ideal' else 10)
     except OrchestratorError as error:   # as photonic mvm reports a failed program
@@ -134,6 +136,9 @@ def main() -> None:
     parser.add_argument('--acquisition', choices=('global', 'columns'), default='global',
                         help="the orchestrator's acquisition: every loop at once, or one "
                              'column at a time first')
+    parser.add_argument('--refine-passes', type=int, default=0,
+                        help="the orchestrator's refine_passes after the verify step "
+                             '(default 0)')
     parser.add_argument('--simulated', action='store_true',
                         help="the orchestrator's procedures on the core's chip, without ROS")
     parser.add_argument('--json', type=Path, default=None, help='write every run here')
@@ -145,10 +150,10 @@ def main() -> None:
             for seeds in pairs:
                 if args.simulated:
                     result = run_simulated(n, args.profile, seeds, args.characterise,
-                                           args.acquisition)
+                                           args.acquisition, args.refine_passes)
                 else:
                     result = run(n, args.profile, Path(tmp), args.timeout, seeds,
-                                 args.characterise, args.acquisition)
+                                 args.characterise, args.acquisition, args.refine_passes)
                 runs.append({'n_modes': n, 'chip_seed': seeds[0], 'haar_seed': seeds[1],
                              **result})
                 rows.append(_row(n, seeds, result))
@@ -165,7 +170,7 @@ def main() -> None:
         notes=[f'8 random inputs, {how}.',
                'planning: ' + ('for the mesh characterised first (full bring-up)'
                                if args.characterise else 'ideal-model targets')
-               + f'; acquisition: {args.acquisition}',
+               + f'; acquisition: {args.acquisition}; refine_passes: {args.refine_passes}',
                'Samples to lock: the mesh sections only (the screen locks after the '
                "receivers' calibration).",
                'Ground truth: output phases against the screen phases at zero drive in the '
@@ -175,6 +180,7 @@ def main() -> None:
         args.json.write_text(json.dumps({'profile': args.profile,
                                          'characterised': args.characterise,
                                          'acquisition': args.acquisition,
+                                         'refine_passes': args.refine_passes,
                                          'simulated': args.simulated, 'runs': runs}))
         print(f'wrote {args.json}')
 

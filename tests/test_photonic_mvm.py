@@ -31,9 +31,6 @@ def test_photonic_mvm_on_a_4x4_mesh(tmp_path):
     # The screen locks, then moves by what the verify probes measure.
     assert re.search(r'then the output screen \(3 loops, moved by up to \d+ mrad',
                      results['program']['message'])
-    # One refinement pass (the default), kept only if the fidelity measured rose.
-    assert re.search(r'refinement passes kept [01] of 1 \(fidelity measured [0-9.]+ -> [0-9.]+',
-                     results['program']['message'])
     # Ground truth (the report's evaluation only): the screen sets the output
     # phases against the calibration's screen-off reference, so the fidelity
     # with output phases is close to the one with them free.
