@@ -17,9 +17,40 @@ from photonic_mesh.acquisition import (ColumnAcquisition, off_edges, pass_move,
 from photonic_mesh.programming import ProgrammingPlan
 
 from .errors import OrchestratorError
+from .planning import input_targets
 
 if TYPE_CHECKING:
     from .graph import GraphClient
+
+
+# A relock moves no heater a period off its range's edges: the first
+# acquisition did, and a nominal period is not the heater's own.
+RELOCK = ColumnAcquisition(edge_margin=0.0)
+
+
+async def lock_mesh(graph: GraphClient, plan: ProgrammingPlan,
+                    columns: tuple[ProgrammingPlan, ...], timeout_s: float, goal: Any = None,
+                    on_slice: Callable[[], None] | None = None,
+                    settings: ColumnAcquisition = RELOCK) -> tuple[int, int]:
+    """Lock the mesh as it is acquired; returns the sample it was locked at and the passes.
+
+    Without ``columns``, every loop locks on the calibration vector (0
+    passes). With them the mesh is acquired column by column (``settings``)
+    and then held on the calibration vector with its targets: at N = 16
+    that vector gives some sections a thousandth of the light, and their
+    loops, all running, pass their noise downstream
+    (photonic_mesh.acquisition). The output screen's loops are not touched
+    (``calibration.relock``).
+    """
+    await graph.set_laser_for(plan)
+    if not columns:
+        return await graph.lock(plan, timeout_s, goal, on_slice), 0
+    passes = await lock_by_columns(graph, columns, settings, timeout_s, goal,
+                                   on_slice or (lambda: None))
+    await graph.set_laser_for(plan)
+    _, first = await graph.set_input_vector(plan.calibration_vector)
+    await graph.set_targets(input_targets(graph.structure, plan))
+    return first, passes
 
 
 def column_sections(graph: GraphClient) -> list[tuple[str, ...]]:
@@ -68,6 +99,7 @@ async def lock_by_columns(graph: GraphClient, plans: tuple[ProgrammingPlan, ...]
         await graph.set_active(moving, False)
         moving = ()
         powers = {s: float(states[s].heater_power_w) for s in graph.mesh_sections}
+        edge: dict[str, float] = {}
         if index == 0:
             # A heater near a range end moves a period in, so no later step wraps it.
             inside = off_edges(list(powers.values()), period, top, settings.edge_margin)
@@ -81,7 +113,8 @@ async def lock_by_columns(graph: GraphClient, plans: tuple[ProgrammingPlan, ...]
         worst = sections[worst_index]
         graph.logger.info(f'acquisition pass {index + 1}: largest heater move {moved:.3f} rad '
                           f'as its reading sees it ({worst})')
-        if moved <= settings.settle_rad:
+        # A nominal period is not the heater's own: a pass must follow an edge move.
+        if moved <= settings.settle_rad and not edge:
             return index + 1
     raise OrchestratorError(f'the columns did not settle in {settings.max_passes} passes: the '
                             f'last moved a heater by {moved:.3f} rad (settled: <= '

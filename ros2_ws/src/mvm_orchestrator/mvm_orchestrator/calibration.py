@@ -32,6 +32,7 @@ from photonic_mesh.mvm import (flat_input, known_receiver_chi, receiver_amplitud
                                receiver_offsets, relative_phases, screen_setpoints)
 from photonic_mesh.programming import ProgrammingPlan
 
+from .acquisition import lock_mesh
 from .planning import PSI, ScreenSetting
 
 if TYPE_CHECKING:
@@ -39,10 +40,11 @@ if TYPE_CHECKING:
     from .graph import GraphClient
 
 # Correction passes of one screen lock, rounds of screen and mesh, and how close
-# the receivers must read the screen's phases (rad) for either to end.
+# the receivers must read the screen's phases (rad) for either to end: a tenth
+# of a 7-bit phase error (49 mrad); each relock of the mesh moves them by a few.
 SCREEN_PASSES = 4
 SCREEN_ROUNDS = 4
-SCREEN_TOLERANCE_RAD = 2e-3
+SCREEN_TOLERANCE_RAD = 5e-3
 
 
 @dataclass(frozen=True)
@@ -67,11 +69,14 @@ class ReceiverCalibration:
 
 
 async def calibrate_receivers(graph: GraphClient, phases: MeshPhases, plan: ProgrammingPlan,
+                              columns: tuple[ProgrammingPlan, ...],
                               planned_on: PassiveModel | None, goal: Any = None
                               ) -> ReceiverCalibration:
     """Receiver offsets from a state of known ``chi`` (module docstring).
 
-    ``planned_on`` is the measured model the plan was made for, if any.
+    ``columns`` are the column plans if the mesh is acquired by columns
+    (``acquisition.lock_mesh``); ``planned_on`` is the measured model the
+    plan was made for, if any.
     """
     if not graph.structure.receiver_ids:
         return ReceiverCalibration(np.zeros(0), graph.monitor.latest_sample, None, np.zeros(0))
@@ -90,10 +95,9 @@ async def calibrate_receivers(graph: GraphClient, phases: MeshPhases, plan: Prog
                                   phases.phi.copy(), np.zeros(2))
         known = known_receiver_chi(known_phases, [1.0, 0.0])
     else:
-        # The screen off (the output reference) moves the mesh by crosstalk: it settles.
-        off = await graph.hold_at({s: 0.0 for s in graph.screen})
-        await graph.wait_settled(graph.pr_sections, timeout, 'mesh with the screen off',
-                                 goal, after=off)
+        # The screen off (the output reference) moves the mesh by crosstalk: it relocks.
+        await graph.hold_at({s: 0.0 for s in graph.screen})
+        await lock_mesh(graph, plan, columns, timeout, goal)
         known = known_receiver_chi(phases, plan.calibration_vector, planned_on)
     chi, reading = await receiver_phases(graph, int(graph.param('calibration_samples')), goal)
     if paper:
@@ -112,7 +116,8 @@ async def receiver_phases(graph: GraphClient, samples: int, goal: Any = None
 
 
 async def lock_screen(graph: GraphClient, unitary: np.ndarray, plan: ProgrammingPlan,
-                      offsets: np.ndarray, previous: ScreenSetting | None = None,
+                      columns: tuple[ProgrammingPlan, ...], offsets: np.ndarray,
+                      previous: ScreenSetting | None = None,
                       correction: np.ndarray | None = None, goal: Any = None) -> ScreenSetting:
     """Lock the screen so the receivers read ``chi(U x)`` on a flat input ``x``.
 
@@ -121,21 +126,26 @@ async def lock_screen(graph: GraphClient, unitary: np.ndarray, plan: Programming
     output is faint, so the lock is precise whatever the calibration
     vector's outputs are. A refinement keeps ``previous``'s input and moves
     its phases by ``correction`` (``Probed.bias``): on the same input the
-    move is exactly that. The mesh holds meanwhile (its targets are for the
-    calibration vector); the rounds of ``relock`` then take out what the
-    screen's heat does to the mesh.
+    move is exactly that, from what the receivers read there now (the
+    probes saw the screen as it is, and a change of the receivers' reading,
+    ``fitted_receivers``, moves what the old goal means). The mesh holds
+    meanwhile (its targets are for the calibration vector); the rounds of
+    ``relock`` then take out what the screen's heat does to the mesh.
     """
-    if previous is None:
-        vector, bias = flat_input(unitary, -offsets), np.zeros(len(graph.screen))
-    else:
-        vector, bias = previous.vector, previous.bias + correction
     await graph.set_active(graph.mesh_sections, False)
-    applied, _ = await graph.set_input_vector(vector)
-    output = unitary @ applied
-    screen = ScreenSetting(applied, relative_phases(output) - bias, bias,
-                           receiver_amplitudes(np.abs(output) ** 2))
+    if previous is None:
+        bias = np.zeros(len(graph.screen))
+        applied, _ = await graph.set_input_vector(flat_input(unitary, -offsets))
+        wanted = relative_phases(unitary @ applied)
+    else:
+        bias = previous.bias + correction
+        applied, _ = await graph.set_input_vector(previous.vector)
+        chi, _ = await receiver_phases(graph, int(graph.param('average_samples')), goal)
+        wanted = chi - offsets - correction
+    screen = ScreenSetting(applied, wanted, bias,
+                           receiver_amplitudes(np.abs(unitary @ applied) ** 2))
     await _lock_screen_here(graph, screen, offsets, goal)
-    return await relock(graph, plan, screen, offsets, goal)
+    return await relock(graph, plan, columns, screen, offsets, goal)
 
 
 async def _lock_screen_here(graph: GraphClient, screen: ScreenSetting, offsets: np.ndarray,
@@ -169,29 +179,38 @@ async def _read_screen(graph: GraphClient, screen: ScreenSetting, offsets: np.nd
     return wrap_phase(screen.goal_chi - screen.chi)
 
 
-async def relock(graph: GraphClient, plan: ProgrammingPlan, screen: ScreenSetting | None,
+async def relock(graph: GraphClient, plan: ProgrammingPlan,
+                 columns: tuple[ProgrammingPlan, ...], screen: ScreenSetting | None,
                  offsets: np.ndarray, goal: Any = None) -> ScreenSetting | None:
-    """Lock the mesh on the calibration vector, then the screen on its own input, in rounds.
+    """Lock the mesh (``acquisition.lock_mesh``), then the screen on its own input, in rounds.
 
     Each holds while the other locks; a round ends when the receivers still
     read the screen's phases within ``SCREEN_TOLERANCE_RAD`` after the mesh
     locked (the screen's heat moves the last columns a little each time).
-    Leaves the mesh locked on the calibration vector and the screen held.
+    Leaves the mesh on the calibration vector (locked, or held after the
+    columns) and the screen held.
     """
     timeout = float(graph.param('lock_timeout_s'))
-    await graph.lock(plan, timeout, goal)
+    await lock_mesh(graph, plan, columns, timeout, goal)
     if screen is None:
         return None
     average = int(graph.param('average_samples'))
-    for _ in range(SCREEN_ROUNDS):
+    for round_ in range(SCREEN_ROUNDS + 1):
         await graph.set_active(graph.mesh_sections, False)
         await graph.set_input_vector(screen.vector)
         residual = await _read_screen(graph, screen, offsets, average, goal)
-        if np.max(np.abs(residual)) <= SCREEN_TOLERANCE_RAD:
-            await graph.lock(plan, timeout, goal)
-            return screen
+        settled = np.max(np.abs(residual)) <= SCREEN_TOLERANCE_RAD
+        if settled or round_ == SCREEN_ROUNDS:
+            break
         await _lock_screen_here(graph, screen, offsets, goal)
+        await lock_mesh(graph, plan, columns, timeout, goal)
+    # Held while the screen was read: nothing moved.
+    if columns:
+        await graph.set_input_vector(plan.calibration_vector)
+    else:
         await graph.lock(plan, timeout, goal)
+    if settled:
+        return screen
     off = 1e3 * np.max(np.abs(wrap_phase(screen.goal_chi - screen.chi)))
     graph.logger.warning(f'the output screen and the mesh did not settle together in '
                          f'{SCREEN_ROUNDS} rounds: the receivers read up to {off:.1f} mrad '

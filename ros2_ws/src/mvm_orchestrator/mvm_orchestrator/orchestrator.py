@@ -56,6 +56,7 @@ from rclpy.node import Node
 from std_srvs.srv import Trigger
 
 from . import products
+from .acquisition import lock_mesh
 from .bringup import characterise, fill_characterise_response, load_model, \
     passive_model_message, save_model
 from .calibration import calibrate_receivers, lock_screen
@@ -292,15 +293,17 @@ class Orchestrator(Node):
             return self._refuse(response, 'nothing is programmed' if programmed is None
                                 else f'busy {self._busy}')
         try:
-            await self.graph.lock(programmed.plan, float(self._param('lock_timeout_s')))
+            await lock_mesh(self.graph, programmed.plan, programmed.columns,
+                            float(self._param('lock_timeout_s')))
             calibration = await calibrate_receivers(self.graph, programmed.phases,
-                                                    programmed.plan, self._planner.planned_on)
+                                                    programmed.plan, programmed.columns,
+                                                    self._planner.planned_on)
             programmed.receiver_offsets = calibration.offsets
             programmed.calibration_sample = calibration.sample
             if self.graph.screen:
                 # New offsets: the probes' correction was against the old ones.
                 programmed.screen = await lock_screen(
-                    self.graph, programmed.unitary, programmed.plan,
+                    self.graph, programmed.unitary, programmed.plan, programmed.columns,
                     programmed.receiver_offsets)
             programmed.locked_sample = self.monitor.latest_sample
             response.success = True

@@ -60,8 +60,9 @@ def parameter_table() -> list[tuple[str, Any, Any]]:
         ('acquisition', 'global', descriptor(
             "How a program locks a mesh chip: 'global', every loop at once on one "
             "calibration vector (the paper); 'columns', one column at a time, each on its "
-            'own vector (photonic_mesh.acquisition), then every loop on the calibration '
-            'vector as with global.', read_only=True, constraints='global or columns')),
+            'own vector (photonic_mesh.acquisition), then the mesh held on the calibration '
+            'vector; every relock goes the same way.', read_only=True,
+            constraints='global or columns')),
         ('passive_model_file', '', descriptor(
             'JSON file of a bring-up: read at start (programs plan for it) and written by '
             'each characterise; empty: neither.', read_only=True)),
@@ -88,6 +89,6 @@ def parameter_table() -> list[tuple[str, Any, Any]]:
         ('verify_samples', 20, descriptor('Samples averaged per verify probe.',
                                           int_range=(1, 100000))),
         ('relock_period_s', 10.0, descriptor(
-            'Chip time (s) after which a product first re-locks with the calibration '
-            'vector; 0 never re-locks.', float_range=(0.0, 1e6))),
+            'Chip time (s) after which a product first re-locks the mesh (as it was '
+            'acquired) and the screen; 0 never re-locks.', float_range=(0.0, 1e6))),
     ]

@@ -44,6 +44,8 @@ class Programmed:
     locked_sample: int
     screen: ScreenSetting | None
     calibration_sample: int
+    # Each column's plan when the mesh is acquired by columns, else empty.
+    columns: tuple[ProgrammingPlan, ...] = ()
 
 
 def input_targets(structure: ChipStructure, plan: ProgrammingPlan
@@ -125,7 +127,9 @@ class Planner:
         return phases, plan_device_targets(phases, model, plan.calibration_vector)
 
     def column_plans(self, phases: MeshPhases) -> tuple[ProgrammingPlan, ...]:
-        """Each column's plan for the acquisition by columns, on the model ``plan`` used."""
+        """Each column's plan on the model ``plan`` used; empty unless acquiring by columns."""
+        if self.acquisition != 'columns':
+            return ()
         model = self.planned_on or PassiveModel.ideal(self.structure.layout)
         return column_plans(phases, model)
 

@@ -26,10 +26,10 @@ async def multiply(graph: GraphClient, programmed: Programmed, vector: np.ndarra
     elapsed = (graph.monitor.latest_sample - programmed.locked_sample) * \
         graph.monitor.sample_period_s
     if period > 0 and elapsed >= period:
-        graph.logger.info(f're-locking with the calibration vector after '
-                          f'{elapsed:.3g} s of chip time')
-        programmed.screen = await relock(graph, programmed.plan, programmed.screen,
-                                         programmed.receiver_offsets)
+        graph.logger.info(f're-locking the mesh and the screen after {elapsed:.3g} s of '
+                          'chip time')
+        programmed.screen = await relock(graph, programmed.plan, programmed.columns,
+                                         programmed.screen, programmed.receiver_offsets)
         programmed.locked_sample = graph.monitor.latest_sample
     await graph.set_active(graph.mesh_sections + graph.screen, False)
     applied, first = await graph.set_input_vector(vector)

@@ -19,9 +19,9 @@ from photonic_mesh.metrics import fidelity, fidelity_free_output_phases
 from photonic_mesh.programming import ProgrammingPlan
 from photonic_mesh.verify import Verification
 
-from .acquisition import lock_by_columns
+from .acquisition import lock_mesh
 from .calibration import calibrate_receivers, lock_screen, relock
-from .planning import input_targets, Planner, Programmed
+from .planning import Planner, Programmed
 from .verification import output_phased, Probed, verify_mesh
 
 if TYPE_CHECKING:
@@ -68,26 +68,21 @@ async def program_mesh(graph: GraphClient, planner: Planner, unitary: np.ndarray
         # receivers while the mesh locks, their heat moving the last column.
         await graph.hold_at({s: 0.0 for s in graph.screen})
     start = graph.monitor.latest_sample
-    passes = 0
-    if planner.acquisition == 'columns':
-        passes = await lock_by_columns(graph, planner.column_plans(phases),
-                                       ColumnAcquisition(), timeout_s, goal, on_slice)
-        # Held, every loop gets the calibration vector's input and targets first,
-        # so none steps on the last column's.
-        await graph.set_input_vector(plan.calibration_vector)
-        await graph.set_targets(input_targets(graph.structure, plan))
-    await graph.set_laser_for(plan)
-    locked = await graph.lock(plan, timeout_s, goal, on_slice)
+    columns = planner.column_plans(phases)
+    locked, passes = await lock_mesh(graph, plan, columns, timeout_s, goal, on_slice,
+                                     ColumnAcquisition())
     on_slice()
     samples_to_lock = max(0, locked - start)
     mesh = planner.estimate_unitary(plan, {s: graph.monitor.pr_mean(s)
                                            for s in graph.mesh_sections})
-    calibration = await calibrate_receivers(graph, phases, plan, planner.planned_on, goal)
+    calibration = await calibrate_receivers(graph, phases, plan, columns, planner.planned_on,
+                                            goal)
     screen = None
     if graph.screen:
-        screen = await lock_screen(graph, unitary, plan, calibration.offsets, goal=goal)
+        screen = await lock_screen(graph, unitary, plan, columns, calibration.offsets,
+                                   goal=goal)
     programmed = Programmed(unitary, phases, plan, calibration.offsets, -1, screen,
-                            calibration.sample)
+                            calibration.sample, columns)
     probed, measured, kept = None, (), 0
     if graph.structure.input_stage == 'modulators':
         probed = await verify_mesh(graph, unitary, int(graph.param('verify_probes')),
@@ -102,10 +97,10 @@ async def program_mesh(graph: GraphClient, planner: Planner, unitary: np.ndarray
             # The screen takes out each receiver's mean error on the probes.
             offsets = programmed.receiver_offsets
             programmed.screen = await lock_screen(
-                graph, unitary, programmed.plan, offsets, programmed.screen,
-                probed.bias(unitary, offsets), goal)
+                graph, unitary, programmed.plan, programmed.columns, offsets,
+                programmed.screen, probed.bias(unitary, offsets), goal)
         else:
-            await graph.lock(programmed.plan, timeout_s, goal)
+            await lock_mesh(graph, programmed.plan, programmed.columns, timeout_s, goal)
     mesh = output_phased(mesh, programmed)
     programmed.locked_sample = graph.monitor.latest_sample
     estimate = fidelity(unitary, mesh), fidelity_free_output_phases(unitary, mesh)
@@ -131,16 +126,19 @@ async def refine(graph: GraphClient, planner: Planner, programmed: Programmed,
     measured, kept = [probed.verification.fidelity], 0
     for draw in range(1, int(graph.param('refine_passes')) + 1):
         target = refined_target(unitary, target, probed.verification.measured)
-        before = programmed.phases, programmed.plan
-        programmed.phases, programmed.plan = planner.replan(target, *before)
-        programmed.screen = await relock(graph, programmed.plan, programmed.screen,
-                                         programmed.receiver_offsets, goal)
+        before = programmed.phases, programmed.plan, programmed.columns
+        phases, plan = planner.replan(target, programmed.phases, programmed.plan)
+        programmed.phases, programmed.plan = phases, plan
+        programmed.columns = planner.column_plans(phases)
+        programmed.screen = await relock(graph, programmed.plan, programmed.columns,
+                                         programmed.screen, programmed.receiver_offsets, goal)
         candidate = await verify_mesh(graph, unitary, probes, samples, goal, draw)
         measured.append(candidate.verification.fidelity)
         if measured[-1] <= max(measured[:-1]):
-            programmed.phases, programmed.plan = before
-            programmed.screen = await relock(graph, programmed.plan, programmed.screen,
-                                             programmed.receiver_offsets, goal)
+            programmed.phases, programmed.plan, programmed.columns = before
+            programmed.screen = await relock(graph, programmed.plan, programmed.columns,
+                                             programmed.screen, programmed.receiver_offsets,
+                                             goal)
             break
         probed, kept = candidate, draw
     return probed, tuple(measured), kept

@@ -15,6 +15,7 @@ from __future__ import annotations
 import asyncio
 from dataclasses import dataclass
 from types import SimpleNamespace
+from collections.abc import Iterator, Mapping
 from typing import Any, Callable
 
 import numpy as np
@@ -34,6 +35,29 @@ from .products import multiply
 from .program import program_mesh, ProgramOutcome
 
 
+class _States(Mapping[str, Any]):
+    """Each section's latest state, read when asked, as ``MeshMonitor.states`` is kept."""
+
+    def __init__(self, graph: 'SimulatedGraph') -> None:
+        self._graph = graph
+
+    def __getitem__(self, section_id: str) -> SimpleNamespace:
+        graph = self._graph
+        bank, i = graph.loop.bank, graph.index[section_id]
+        return SimpleNamespace(sample=graph.monitor.latest_sample,
+                               heater_power_w=float(bank.power[i]),
+                               measured_pr=float(bank.last_pr[i]), target_pr=bank.target[i],
+                               amplitude=float(graph.loop.last_amplitude[i]),
+                               slope=int(bank.slope[i]), locked=bool(bank.locked[i]),
+                               saturated=bool(bank.saturated[i]), active=bool(bank.active[i]))
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._graph.index)
+
+    def __len__(self) -> int:
+        return len(self._graph.index)
+
+
 class _Monitor:
     """What the procedures read of ``MeshMonitor``: states, darks, the latest sample."""
 
@@ -49,15 +73,8 @@ class _Monitor:
         return self._graph.loop.ticks - 1
 
     @property
-    def states(self) -> dict[str, Any]:
-        graph, bank = self._graph, self._graph.loop.bank
-        return {s: SimpleNamespace(sample=self.latest_sample, heater_power_w=bank.power[i],
-                                   measured_pr=bank.last_pr[i], target_pr=bank.target[i],
-                                   amplitude=float(graph.loop.last_amplitude[i]),
-                                   slope=int(bank.slope[i]), locked=bool(bank.locked[i]),
-                                   saturated=bool(bank.saturated[i]),
-                                   active=bool(bank.active[i]))
-                for s, i in graph.index.items()}
+    def states(self) -> _States:
+        return _States(self._graph)
 
     def record(self, prs: np.ndarray) -> None:
         bank = self._graph.loop.bank

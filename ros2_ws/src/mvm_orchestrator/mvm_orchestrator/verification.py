@@ -98,8 +98,8 @@ async def verify_programmed(graph: GraphClient, programmed: Programmed, probes: 
                          f'{n} modes, got {probes}')
     average = int(average_samples) or int(graph.param('verify_samples'))
     probed = await verify_mesh(graph, programmed.unitary, int(probes), average)
-    programmed.screen = await relock(graph, programmed.plan, programmed.screen,
-                                     programmed.receiver_offsets)
+    programmed.screen = await relock(graph, programmed.plan, programmed.columns,
+                                     programmed.screen, programmed.receiver_offsets)
     programmed.locked_sample = graph.monitor.latest_sample
     return probed, output_phased(probed.verification.measured, programmed)
 

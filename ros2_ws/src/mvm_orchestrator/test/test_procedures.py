@@ -201,6 +201,43 @@ def test_a_simulated_experiment_programs_an_ideal_chip_exactly():
     assert result.errors.power_bits > 20 and result.errors.phase_bits > 20
 
 
+def test_a_program_acquired_by_columns_stays_held_on_the_calibration_vector():
+    """Columns, receiver calibration, screen rounds, verify and products, the mesh held."""
+    from scipy.stats import unitary_group
+    import mvm_orchestrator.acquisition as acquisition
+    chip = Chip.mesh(4, 'clements', IDEAL, np.random.default_rng(3))
+    target = unitary_group.rvs(4, random_state=3)
+    calls, lock_by_columns = [], acquisition.lock_by_columns
+
+    async def counted(graph, *args):
+        calls.append(args[1].edge_margin)
+        return await lock_by_columns(graph, *args)
+    acquisition.lock_by_columns = counted
+    try:
+        result = run_experiment(chip, target, random_inputs(4, 3, 0),
+                                {'acquisition': 'columns'}, lock_average=1)
+    finally:
+        acquisition.lock_by_columns = lock_by_columns
+    # The program's acquisition moves heaters off the edges; its relocks do not.
+    assert calls[0] > 0 and len(calls) > 1 and not any(calls[1:])
+    assert result.true_fidelity_free_output_phases > 1 - 1e-9
+    assert result.outcome.estimated_fidelity > 1 - 1e-6
+    assert result.outcome.acquisition_passes >= 2
+    assert result.errors.power_bits > 20 and result.errors.phase_bits > 20
+
+
+def test_the_simulated_monitor_reads_the_loops_as_they_are_now():
+    """``MeshMonitor.states`` is kept up to date; a procedure may hold on to it."""
+    chip = Chip.mesh(4, 'clements', IDEAL, np.random.default_rng(3))
+    graph = SimulatedGraph(chip)
+    states, section = graph.monitor.states, graph.mesh_sections[0]
+    asyncio.run(graph.set_powers({section: 0.03}))
+    asyncio.run(graph.samples(1))
+    assert states[section].heater_power_w == 0.03
+    assert states[section].sample == graph.monitor.latest_sample
+    assert len(states) == len(graph.index) and section in states
+
+
 def test_the_screens_refinement_takes_out_each_receivers_mean_phase_error():
     """The mesh is planned for its couplers but not its arms' 0.3 dB imbalance.
 
@@ -238,12 +275,12 @@ def test_the_screens_refinement_takes_out_each_receivers_mean_phase_error():
     async def run():
         await graph.ensure_dark()
         await graph.lock(plan, 10.0)
-        offsets = (await calibrate_receivers(graph, phases, plan, couplers_only)).offsets
-        screen = await lock_screen(graph, target, plan, offsets)
+        offsets = (await calibrate_receivers(graph, phases, plan, (), couplers_only)).offsets
+        screen = await lock_screen(graph, target, plan, (), offsets)
         before = await mean_errors(offsets, screen)
         probed = await verify_mesh(graph, target, 0, 1)
         bias = probed.bias(target, offsets)
-        refined = await lock_screen(graph, target, plan, offsets, screen, bias)
+        refined = await lock_screen(graph, target, plan, (), offsets, screen, bias)
         after = await mean_errors(offsets, refined)
         left = (await verify_mesh(graph, target, 0, 1)).bias(target, offsets)
         return before, bias, after, left
@@ -325,3 +362,25 @@ def test_a_refinement_that_measures_worse_is_undone(monkeypatch):
     bank = graph.loop.bank
     for t in plan.targets:
         assert bank.target[graph.index[t.section_id]] == pytest.approx(t.target_pr)
+
+
+def test_the_screen_moves_from_its_reading_through_the_fitted_receivers():
+    """After verify the receivers are read through their fit, whose phases bend differently.
+
+    The screen's move for the probes' bias starts from what the receivers
+    read on its input in that reading, not from its goal in Eq. 4's: fresh
+    probes then find no bias left, and the estimate keeps the output phases.
+    """
+    from mvm_orchestrator.calibration import SCREEN_TOLERANCE_RAD
+    from mvm_orchestrator.verification import verify_mesh
+    chip, target, planner, phases, plan = _planned_without_arms(4, 6)
+    chip = Chip.mesh(4, 'clements', chip.profile.with_changes(
+        receiver_imbalance=0.05, receiver_quadrature_error_rad=0.15), np.random.default_rng(6))
+    graph = SimulatedGraph(chip, {'fitted_receivers': True}, lock_average=1)
+    outcome = _program(graph, planner, target, phases, plan)
+    assert np.max(np.abs(outcome.programmed.screen.bias)) > 0.01   # a move was made
+    fresh = asyncio.run(verify_mesh(graph, target, 0, 1, None, 3))
+    left = fresh.bias(target, outcome.programmed.receiver_offsets)
+    assert np.max(np.abs(left)) < SCREEN_TOLERANCE_RAD     # 0.12 rad from the old goal
+    assert outcome.estimated_fidelity == pytest.approx(
+        outcome.estimated_fidelity_free_output_phases, abs=1e-3)

@@ -172,12 +172,16 @@ def acquire_by_columns(loop: ClosedLoop, plans: tuple[ProgrammingPlan, ...],
             ticks.append(loop.ticks - stage_start)
             weights[this] = reading_weights(loop.last_pr, loop.last_amplitude)[this]
         bank.active[:] = False
+        edged = False
         if not moves:
-            loop.set_powers(off_edges(bank.power, bank.config.power_per_2pi_w,
-                                      bank.config.p_max_w, settings.edge_margin))
+            inside = off_edges(bank.power, bank.config.power_per_2pi_w, bank.config.p_max_w,
+                               settings.edge_margin)
+            edged = bool(np.any(inside != bank.power))
+            loop.set_powers(inside)
         stages.append(tuple(ticks))
         moves.append(pass_move(before, bank.power, weights, bank.config.power_per_2pi_w)[0])
-        settled = locked and moves[-1] <= settings.settle_rad
+        # A nominal period is not the heater's own: a pass must follow an edge move.
+        settled = locked and moves[-1] <= settings.settle_rad and not edged
         if settled:
             break
     return AcquisitionResult(loop.ticks - start_ticks, len(moves), tuple(moves), tuple(stages),

@@ -4,11 +4,13 @@ import numpy as np
 import pytest
 from scipy.stats import unitary_group
 
-from photonic_mesh.acquisition import ColumnAcquisition, column_plans, weakest_stage_slope
+from photonic_mesh.acquisition import (ColumnAcquisition, column_plans, off_edges,
+                                       weakest_stage_slope)
 from photonic_mesh.chip import Chip
-from photonic_mesh.closed_loop import controller_config, lock_mesh
+from photonic_mesh.closed_loop import acquire_by_columns, ClosedLoop, controller_config, lock_mesh
 from photonic_mesh.correction import PassiveModel, fit_phases
 from photonic_mesh.mesh import decompose, mesh_layout, propagate
+from photonic_mesh.metrics import fidelity_free_output_phases
 from photonic_mesh.profiles import IDEAL, PAPER
 
 
@@ -78,3 +80,28 @@ def test_paper_16x16_locks_where_one_vector_does_not():
     # The loops get within 1e-3 of what the passive model itself allows.
     model_fidelity = fit_phases(target, chip.passive_truth()).model_fidelity
     assert staged.fidelity_free_output_phases > model_fidelity - 1e-3
+
+
+def test_a_pass_follows_the_move_off_the_range_edges():
+    """A heater moved a nominal period off an edge is off by its efficiency's error.
+
+    Acquired again from a locked state (near 0 W, without edge moves), the
+    first pass only locks again, and then moves heaters off the edges by
+    nominal periods, which are not the heaters' own: another pass corrects
+    them before the acquisition ends, whatever its reading weights.
+    """
+    profile = IDEAL.with_changes(efficiency_spread=0.1)
+    chip = Chip.mesh(6, 'clements', profile, np.random.default_rng(7))
+    target = unitary_group.rvs(6, random_state=7)
+    plans = column_plans(decompose(target, 'clements'), PassiveModel.ideal(chip.layout))
+    settings = ColumnAcquisition(edge_margin=0.0)
+    loop = ClosedLoop(chip, settings.loop_config(controller_config(profile)))
+    loop.set_powers(np.full(len(chip.sections), 0.01))
+    assert acquire_by_columns(loop, plans, settings).locked
+    config, edges = loop.bank.config, ColumnAcquisition()
+    locked = loop.bank.power.copy()
+    near = off_edges(locked, config.power_per_2pi_w, config.p_max_w, edges.edge_margin)
+    assert np.any(near != locked)                           # the case the test is about
+    result = acquire_by_columns(loop, plans, edges)
+    assert result.locked and result.passes >= 2
+    assert fidelity_free_output_phases(target, chip.truth().unitary) > 1 - 1e-6
