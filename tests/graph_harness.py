@@ -22,7 +22,7 @@ from rclpy.parameter import Parameter
 from photonic_chip_node.chip_node import ChipNode
 from photonic_chip_node.connections import section_groups
 from photonic_interfaces.msg import GroundTruth, HeaterCommand, Photocurrents, SectionState
-from photonic_mesh.chip import detector_group, make_structure
+from photonic_mesh.structure import detector_group, make_structure
 from photonic_ros import names, qos
 from photonic_ros.runner import make_executor
 from section_controller_node.section_controller import SectionController

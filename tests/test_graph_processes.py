@@ -13,7 +13,7 @@ from rclpy.node import Node
 
 from graph_harness import CONFIG_DIR, photonic, start_up
 from photonic_interfaces.msg import GroundTruth, HeaterCommand, SectionState
-from photonic_mesh.chip import make_structure
+from photonic_mesh.structure import make_structure
 from photonic_ros import names, qos
 from photonic_ros.runner import make_executor
 

@@ -25,7 +25,7 @@ from graph_harness import mvm_config, start_up, stop
 from photonic_interfaces.action import ProgramMesh
 from photonic_interfaces.msg import SectionState
 from photonic_interfaces.srv import MatrixVectorProduct, Verify
-from photonic_mesh.chip import make_structure
+from photonic_mesh.structure import make_structure
 from photonic_mesh.mvm import generator_vector, PAPER_MVM_INPUTS
 from photonic_mesh.metrics import MvmErrors
 from photonic_mesh.mzi import mzi_transfer

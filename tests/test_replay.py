@@ -171,7 +171,7 @@ def _run_readings(structure):
     """Every complete sample of the golden bag's output detectors and receivers."""
     from mvm_orchestrator.analysis import RunReadings
     from photonic_interfaces.msg import ReceiverReadings
-    from photonic_mesh.chip import detector_group
+    from photonic_mesh.structure import detector_group
     outputs = structure.output_detectors
     groups = sorted({detector_group(d) for d in outputs})
     types = {names.photocurrents(g): Photocurrents for g in groups}
@@ -198,7 +198,7 @@ def test_the_golden_run_s_metrics_come_back_from_its_raw_readings():
     import json
     from mvm_orchestrator.analysis import replay_products
     from mvm_orchestrator.parameters import parameter_table
-    from photonic_mesh.chip import make_structure
+    from photonic_mesh.structure import make_structure
     from photonic_mesh.mesh import decompose, MeshPhases
     from photonic_mesh.mvm import combined_errors, known_receiver_chi
     from photonic_mesh.mzi import mzi_transfer

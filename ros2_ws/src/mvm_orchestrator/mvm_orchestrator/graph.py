@@ -17,7 +17,7 @@ from lifecycle_msgs.msg import State, Transition
 from lifecycle_msgs.srv import ChangeState, GetState
 import numpy as np
 from photonic_interfaces.srv import SetInputVector, SetPower, SetTarget
-from photonic_mesh.chip import ChipStructure
+from photonic_mesh.structure import ChipStructure
 from photonic_mesh.mvm import generator_setting, generator_vector
 from photonic_mesh.programming import ProgrammingPlan
 from photonic_mesh.verify import ReceiverFit

@@ -17,7 +17,7 @@ from typing import Any, Callable
 
 import numpy as np
 from photonic_interfaces.msg import Photocurrents, ReceiverReadings, SectionState
-from photonic_mesh.chip import ChipStructure, detector_group
+from photonic_mesh.structure import ChipStructure, detector_group
 from photonic_ros import names, qos
 from rclpy.executors import Executor
 from rclpy.node import Node

@@ -43,7 +43,7 @@ import numpy as np
 from photonic_interfaces.action import ProgramMesh
 from photonic_interfaces.msg import PassiveModel as PassiveModelMsg
 from photonic_interfaces.srv import Characterise, MatrixVectorProduct, Verify
-from photonic_mesh.chip import make_structure
+from photonic_mesh.structure import make_structure
 from photonic_mesh.correction import PassiveModel
 from photonic_mesh.mesh import MeshPhases
 from photonic_mesh.mvm import ProductResult

@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 from photonic_mesh.acquisition import column_plans
-from photonic_mesh.chip import ChipStructure, GENERATOR_SECTION as PSI
+from photonic_mesh.structure import ChipStructure, GENERATOR_SECTION as PSI
 from photonic_mesh.correction import (fit_phases, PassiveModel, phases_for,
                                       plan_device_targets)
 from photonic_mesh.mesh import decompose, MeshPhases

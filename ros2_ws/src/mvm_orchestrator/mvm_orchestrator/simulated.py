@@ -19,7 +19,8 @@ from collections.abc import Iterator, Mapping
 from typing import Any, Callable
 
 import numpy as np
-from photonic_mesh.chip import Chip, GENERATOR_SECTION
+from photonic_mesh.chip import Chip
+from photonic_mesh.structure import GENERATOR_SECTION
 from photonic_mesh.closed_loop import ClosedLoop, controller_config, set_laser_for_plan
 from photonic_mesh.metrics import fidelity, fidelity_free_output_phases
 from photonic_mesh.mvm import combined_errors, MvmErrors

@@ -3,7 +3,7 @@
 import math
 
 from photonic_interfaces.msg import SectionState
-from photonic_mesh.chip import make_structure
+from photonic_mesh.structure import make_structure
 import pytest
 
 from mvm_orchestrator.monitor import MeshMonitor

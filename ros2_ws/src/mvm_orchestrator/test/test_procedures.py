@@ -11,7 +11,8 @@ import sys
 from types import SimpleNamespace
 
 import numpy as np
-from photonic_mesh.chip import Chip, make_structure
+from photonic_mesh.chip import Chip
+from photonic_mesh.structure import make_structure
 from photonic_mesh.metrics import fidelity_free_output_phases
 from photonic_mesh.profiles import IDEAL
 import pytest

@@ -42,7 +42,8 @@ from diagnostic_msgs.msg import DiagnosticArray
 import numpy as np
 from photonic_interfaces.msg import GroundTruth, HeaterCommand, Photocurrents, ReceiverReadings
 from photonic_interfaces.srv import InjectDisturbance, SetInputVector
-from photonic_mesh.chip import ChipStructure, make_chip, make_structure
+from photonic_mesh.chip import make_chip
+from photonic_mesh.structure import ChipStructure, make_structure
 from photonic_mesh.profiles import apply_overrides, get_profile, NoiseProfile, parse_overrides
 from photonic_ros import names, qos
 from photonic_ros.runner import run

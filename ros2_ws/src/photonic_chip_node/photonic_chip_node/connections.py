@@ -12,7 +12,7 @@ from __future__ import annotations
 from collections import Counter
 from typing import Any, Iterable, Mapping
 
-from photonic_mesh.chip import ChipStructure, detector_group
+from photonic_mesh.structure import ChipStructure, detector_group
 from photonic_ros import names
 
 # A DDS participant (process): the GUID prefix of an endpoint's GID.

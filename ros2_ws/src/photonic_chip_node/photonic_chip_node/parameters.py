@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 from typing import Any, Sequence
 
-from photonic_mesh.chip import CHIP_KINDS, ChipStructure
+from photonic_mesh.structure import CHIP_KINDS, ChipStructure
 from photonic_mesh.mesh import TOPOLOGIES
 from photonic_mesh.profiles import NoiseProfile, parameter_names, parse_overrides, PROFILES
 from photonic_ros.params import descriptor

@@ -9,7 +9,8 @@ from __future__ import annotations
 from builtin_interfaces.msg import Time
 import numpy as np
 from photonic_interfaces.msg import GroundTruth, Photocurrents, ReceiverReadings
-from photonic_mesh.chip import Chip, ChipStructure
+from photonic_mesh.chip import Chip
+from photonic_mesh.structure import ChipStructure
 from photonic_ros.receivers import RECEIVER_FIELDS
 
 

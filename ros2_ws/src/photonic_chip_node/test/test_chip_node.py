@@ -23,7 +23,7 @@ from photonic_chip_node.chip_node import ChipNode
 from photonic_chip_node.connections import section_groups
 from photonic_interfaces.msg import GroundTruth, HeaterCommand, Photocurrents, ReceiverReadings
 from photonic_interfaces.srv import InjectDisturbance, SetInputVector
-from photonic_mesh.chip import make_structure
+from photonic_mesh.structure import make_structure
 from photonic_ros import names, qos
 from photonic_ros.runner import make_executor
 import pytest

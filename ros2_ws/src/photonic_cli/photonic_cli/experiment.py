@@ -121,7 +121,7 @@ class GroundTruthLog:
     def listen(self, node: Any, structure: Any) -> None:
         """Subscribe to the ground truth once the chip's first reading arrives."""
         from photonic_interfaces.msg import GroundTruth, Photocurrents
-        from photonic_mesh.chip import detector_group
+        from photonic_mesh.structure import detector_group
         from photonic_ros import names, qos
         subscriptions: list[Any] = []
 

@@ -47,7 +47,7 @@ from typing import Any
 import numpy as np
 import yaml
 
-from photonic_mesh.chip import ChipStructure, make_structure
+from photonic_mesh.structure import ChipStructure, make_structure
 from photonic_mesh.closed_loop import plan_for_unitary
 from photonic_mesh.profiles import apply_overrides, get_profile, NoiseProfile
 

@@ -29,7 +29,8 @@ from typing import Generator
 import numpy as np
 from numpy.typing import NDArray
 
-from .chip import Chip, ChipStructure
+from .chip import Chip
+from .structure import ChipStructure
 from .correction import PassiveModel
 
 FloatArray = NDArray[np.float64]

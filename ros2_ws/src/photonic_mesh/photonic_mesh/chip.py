@@ -29,16 +29,9 @@ from .correction import PassiveModel
 from .mesh import MeshFields, MeshPhases, propagate
 from .mzi import mzi_fields
 from .profiles import NoiseProfile
-from .structure import (CHIP_KINDS, chip_structure, ChipStructure, detector_group,
-                        GENERATOR_SECTION, Heater, make_structure,
-                        mesh_structure, paper_structure, SectionWiring)
+from .structure import (ChipStructure, GENERATOR_SECTION, make_structure, mesh_structure,
+                        paper_structure)
 from .validation import check_vector
-
-# The structure's names, for the callers that take them from chip.
-__all__ = ['CHIP_KINDS', 'Chip', 'chip_structure', 'ChipStructure', 'compress',
-           'detector_group', 'ELEMENTARY_CHARGE', 'GENERATOR_SECTION', 'GroundTruth',
-           'Heater', 'make_chip', 'make_structure', 'mesh_structure', 'paper_structure',
-           'quantise', 'SectionWiring']
 
 ELEMENTARY_CHARGE = 1.602176634e-19
 FloatArray = NDArray[np.float64]

@@ -15,8 +15,10 @@ from numpy.typing import ArrayLike, NDArray
 
 from .acquisition import AcquisitionResult, ColumnAcquisition, column_plans, off_edges, \
     pass_move, reading_weights, weakest_stage_slope
-from .chip import Chip, SectionWiring
-from .control import ControllerConfig, Measurement, SectionBank
+from .chip import Chip
+from .structure import SectionWiring
+from .control import ControllerConfig, SectionBank
+from .measurement import Measurement
 from .correction import PassiveModel, phases_for, plan_device_targets
 from .metrics import fidelity, fidelity_free_output_phases
 from .profiles import NoiseProfile

@@ -30,7 +30,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .chip import Chip, GENERATOR_SECTION as PSI
+from .chip import Chip
+from .structure import GENERATOR_SECTION as PSI
 from .closed_loop import ClosedLoop, controller_config
 from .control import ControllerConfig
 from .metrics import accuracy, precision, resolution_bits, rms_error

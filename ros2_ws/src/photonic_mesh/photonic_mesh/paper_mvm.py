@@ -46,7 +46,8 @@ from typing import Sequence
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .chip import Chip, GENERATOR_SECTION as PSI, paper_structure
+from .chip import Chip
+from .structure import GENERATOR_SECTION as PSI, paper_structure
 from .closed_loop import ClosedLoop, controller_config
 from .control import ControllerConfig
 from .mesh import decompose, MeshPhases

@@ -5,7 +5,7 @@ import pytest
 
 from photonic_mesh.chip import Chip, ELEMENTARY_CHARGE
 from photonic_mesh.closed_loop import measure_dark_currents
-from photonic_mesh.control import Measurement
+from photonic_mesh.measurement import Measurement
 from photonic_mesh.mesh import decompose, mesh_layout, MeshPhases, propagate
 from photonic_mesh.mzi import mzi_transfer, phase_detector_chi, receiver_chi
 from photonic_mesh.profiles import get_profile, IDEAL, PAPER

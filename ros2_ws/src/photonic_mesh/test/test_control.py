@@ -4,8 +4,9 @@ import numpy as np
 import pytest
 from hypothesis import assume, given, settings, strategies as st
 
-from photonic_mesh.chip import SectionWiring
-from photonic_mesh.control import ControllerConfig, Measurement, SectionBank, wrap_power
+from photonic_mesh.structure import SectionWiring
+from photonic_mesh.control import ControllerConfig, SectionBank, wrap_power
+from photonic_mesh.measurement import Measurement
 
 PERIOD = 50e-3
 DT = 1e-3

@@ -22,7 +22,7 @@ import argparse
 import sys
 from typing import Any, Optional, Sequence
 
-from photonic_mesh.chip import CHIP_KINDS, make_structure
+from photonic_mesh.structure import CHIP_KINDS, make_structure
 from photonic_mesh.mesh import TOPOLOGIES
 from photonic_ros import names, runner
 from rclpy.parameter import Parameter

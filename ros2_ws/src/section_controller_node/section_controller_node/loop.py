@@ -15,7 +15,8 @@ from typing import Any, Optional
 
 import numpy as np
 from photonic_interfaces.msg import Photocurrents
-from photonic_mesh.control import Measurement, SectionBank
+from photonic_mesh.control import SectionBank
+from photonic_mesh.measurement import Measurement
 
 from .parameters import controller_config
 from .wiring import LocalWiring, stamp_seconds

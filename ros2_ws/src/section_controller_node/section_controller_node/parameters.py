@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 from typing import Any, Optional
 
-from photonic_mesh.chip import CHIP_KINDS
+from photonic_mesh.structure import CHIP_KINDS
 from photonic_mesh.control import ControllerConfig, LAWS
 from photonic_mesh.mesh import TOPOLOGIES
 from photonic_ros.params import descriptor

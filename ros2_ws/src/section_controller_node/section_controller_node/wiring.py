@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 from builtin_interfaces.msg import Time
 from photonic_interfaces.msg import Photocurrents, ReceiverReadings
-from photonic_mesh.chip import detector_group, make_structure, SectionWiring
+from photonic_mesh.structure import detector_group, make_structure, SectionWiring
 from photonic_ros import names
 from photonic_ros.receivers import RECEIVER_FIELDS
 
