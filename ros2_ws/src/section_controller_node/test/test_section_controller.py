@@ -15,6 +15,7 @@ import re
 import signal
 import subprocess
 import sys
+import time
 
 from builtin_interfaces.msg import Time
 from lifecycle_msgs.msg import Transition
@@ -158,15 +159,24 @@ class Graph:
     def spin(self, condition, timeout_s=5.0):
         return self.spin_until(self.executor, condition, timeout_s, 0.01)
 
-    def run_until_locked(self, max_samples=400):
-        """Step until every section reports a lock on the sample just answered."""
+    def run_until_locked(self, max_samples=400, timeout_s=60.0):
+        """Step until every section reports a lock on the sample just answered.
+
+        Fails at once if a sample's states do not all arrive, and after
+        ``timeout_s`` of wall time in all.
+        """
+        deadline = time.monotonic() + timeout_s
         for _ in range(max_samples):
             self.chip.step()
             sample = self.chip.sample
-            self.spin(lambda: all(s.sample == sample for s in self.states.values())
-                      and len(self.states) == len(self.controllers), 2.0)
+            arrived = self.spin(lambda: all(s.sample == sample for s in self.states.values())
+                                and len(self.states) == len(self.controllers), 2.0)
+            assert arrived, (f'sample {sample}: states of '
+                             f'{sorted(s for s, m in self.states.items() if m.sample == sample)}'
+                             f' of {sorted(self.controllers)} within 2 s')
             if all(state.locked and state.sample == sample for state in self.states.values()):
                 return sample
+            assert time.monotonic() < deadline, f'not locked within {timeout_s} s'
         return None
 
     def close(self):
