@@ -4,11 +4,13 @@ DESIGN.md, Supplement 1: on the paper chip the psi loop makes ``[1, 0]``
 (PR(A) = 1, the extremum) and the theta loop locks PR(C) = 1/2, where
 ``chi_C`` can only be 0; the offset is the circular mean of the readings.
 On a mesh chip the receivers sit behind the output phase screen: with the
-screen heaters off (``set_power`` 0) and the mesh locked, ``chi`` before the
-screen is known from the locked sections' model, and the offset (hybrid
-phase plus the screen's phase at zero drive, which the chip cannot tell
-apart: its output reference, see photonic_mesh.mvm) is the circular mean of
-measured minus known. Then the screen's loops lock on a flat input (every
+screen heaters off (``set_power`` 0) and the mesh locked, then held on a
+flat output of the planned mesh (no receiver next to a faint output, whose
+phase carries the model's error most), ``chi`` before the screen is known
+from the locked sections' model, and the offset (hybrid phase plus the
+screen's phase at zero drive, which the chip cannot tell apart: its output
+reference, see photonic_mesh.mvm) is the circular mean of measured minus
+known. Then the screen's loops lock on a flat input (every
 output equally bright, every receiver at its steepest point) while the mesh
 holds, and the mesh relocks while the screen holds, in rounds. After the
 verify step a refinement moves the screen by each receiver's mean phase
@@ -25,7 +27,7 @@ from dataclasses import dataclass
 from typing import Any, TYPE_CHECKING
 
 import numpy as np
-from photonic_mesh.correction import PassiveModel
+from photonic_mesh.correction import model_unitary, PassiveModel
 from photonic_mesh.mesh import MeshPhases
 from photonic_mesh.metrics import wrap_phase
 from photonic_mesh.mvm import (flat_input, known_receiver_chi, receiver_amplitudes,
@@ -98,11 +100,20 @@ async def calibrate_receivers(graph: GraphClient, phases: MeshPhases, plan: Prog
         # The screen off (the output reference) moves the mesh by crosstalk: it relocks.
         await graph.hold_at({s: 0.0 for s in graph.screen})
         await lock_mesh(graph, plan, columns, timeout, goal)
-        known = known_receiver_chi(phases, plan.calibration_vector, planned_on)
+        # Read on a flat output of the mesh held: the calibration vector's faint
+        # outputs would carry the model's error in their phases.
+        model = planned_on or PassiveModel.ideal(phases.layout)
+        flat = flat_input(model_unitary(model, phases.theta, phases.phi),
+                          np.zeros(phases.layout.n_modes - 1))
+        await graph.set_active(graph.mesh_sections, False)
+        vector, _ = await graph.set_input_vector(flat)
+        known = known_receiver_chi(phases, vector, planned_on)
     chi, reading = await receiver_phases(graph, int(graph.param('calibration_samples')), goal)
     if paper:
         await graph.hold_at({PSI: psi_power})
         await graph.lock(plan, timeout, goal)
+    else:
+        await _back_on_calibration(graph, plan, columns, timeout, goal)
     return ReceiverCalibration(receiver_offsets(chi[None, :], known), reading.last_sample,
                                reading, known)
 
@@ -204,11 +215,7 @@ async def relock(graph: GraphClient, plan: ProgrammingPlan,
             break
         await _lock_screen_here(graph, screen, offsets, goal)
         await lock_mesh(graph, plan, columns, timeout, goal)
-    # Held while the screen was read: nothing moved.
-    if columns:
-        await graph.set_input_vector(plan.calibration_vector)
-    else:
-        await graph.lock(plan, timeout, goal)
+    await _back_on_calibration(graph, plan, columns, timeout, goal)
     if settled:
         return screen
     off = 1e3 * np.max(np.abs(wrap_phase(screen.goal_chi - screen.chi)))
@@ -216,3 +223,17 @@ async def relock(graph: GraphClient, plan: ProgrammingPlan,
                          f'{SCREEN_ROUNDS} rounds: the receivers read up to {off:.1f} mrad '
                          "off the screen's phases after the last")
     return screen
+
+
+async def _back_on_calibration(graph: GraphClient, plan: ProgrammingPlan,
+                               columns: tuple[ProgrammingPlan, ...], timeout_s: float,
+                               goal: Any) -> None:
+    """After a reading on another input with the mesh held: the calibration vector again.
+
+    Acquired by columns the mesh stays held (nothing moved); otherwise its
+    loops lock on the vector again.
+    """
+    if columns:
+        await graph.set_input_vector(plan.calibration_vector)
+    else:
+        await graph.lock(plan, timeout_s, goal)

@@ -385,3 +385,27 @@ def test_the_screen_moves_from_its_reading_through_the_fitted_receivers():
     assert np.max(np.abs(left)) < SCREEN_TOLERANCE_RAD     # 0.12 rad from the old goal
     assert outcome.estimated_fidelity == pytest.approx(
         outcome.estimated_fidelity_free_output_phases, abs=1e-3)
+
+
+def test_the_receivers_are_calibrated_on_a_flat_output_of_the_held_mesh():
+    """No receiver reads next to a faint output, whose phase the model's error moves most."""
+    from scipy.stats import unitary_group
+    from mvm_orchestrator.calibration import calibrate_receivers
+    chip = Chip.mesh(6, 'clements', IDEAL, np.random.default_rng(8))
+    target = unitary_group.rvs(6, random_state=8)
+    graph = SimulatedGraph(chip, lock_average=1)
+    planner = Planner(chip.structure, 'mesh')
+    phases, plan = planner.plan(target, 'clements', 0, None)
+
+    async def run():
+        await graph.ensure_dark()
+        await graph.lock(plan, 10.0)
+        return await calibrate_receivers(graph, phases, plan, (), None)
+    calibration = asyncio.run(run())
+    outputs = calibration.reading.outputs_a - graph.monitor.dark()[0]
+    assert np.ptp(outputs) < 1e-6 * np.mean(outputs)
+    # The calibration vector's outputs are far from flat: the case the test is about.
+    assert np.ptp(np.abs(target @ plan.calibration_vector)) > 0.1
+    # The mesh is locked on the calibration vector again (the ideal experiment
+    # above shows the offsets exact).
+    assert graph.loop.bank.locked[[graph.index[s] for s in graph.mesh_sections]].all()
