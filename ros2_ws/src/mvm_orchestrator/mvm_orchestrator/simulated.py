@@ -13,9 +13,9 @@ in seconds, for tests and for benchmarks over many seeds.
 from __future__ import annotations
 
 import asyncio
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
 from types import SimpleNamespace
-from collections.abc import Iterator, Mapping
 from typing import Any, Callable
 
 import numpy as np
