@@ -174,23 +174,36 @@ def reconstruct_with_receivers(inputs: ArrayLike, powers: ArrayLike, receivers: 
     n_rx = len(rx)
     fit = ReceiverFit(scale, np.zeros(n_rx), np.zeros(n_rx), np.ones(n_rx, dtype=complex),
                       np.full(n_rx, -1j))
-    matrix = np.zeros((p.shape[0], x.shape[0]), dtype=complex)
     z = None
+    # The alternation is not a descent (a faint pair's phase comes from the last
+    # estimate): it can wander off, so the pair that explains the readings best
+    # is kept (16x16: 1.2e-3 from the truth where the 60th was 1.1e-2).
+    best: tuple[float, ComplexArray, ReceiverFit] | None = None
+    energy = np.sum(i_n ** 2 + q_n ** 2), np.sum(p ** 2)
     for _ in range(iterations):
         matrix = _fit_matrix(x, _outputs(p, fit._z(i_n, q_n, total), z))
         predicted = matrix @ x
         z = predicted[:-1] * predicted[1:].conj()
         # Refit each receiver on the predicted z: I = a S + Re(c) Re z - Im(c) Im z.
         constants = np.empty((4, n_rx), dtype=complex)
+        misfit = 0.0
         for m in range(n_rx):
             design = np.stack([total[m], z[m].real, -z[m].imag], axis=1)
             coef_i = np.linalg.lstsq(design, i_n[m], rcond=None)[0]
             coef_q = np.linalg.lstsq(design, q_n[m], rcond=None)[0]
+            misfit += float(np.sum((design @ coef_i - i_n[m]) ** 2)
+                            + np.sum((design @ coef_q - q_n[m]) ** 2))
             constants[:, m] = (coef_i[0], coef_q[0], coef_i[1] + 1j * coef_i[2],
                                coef_q[1] + 1j * coef_q[2])
         fit = ReceiverFit(scale, constants[0].real, constants[1].real, constants[2],
                           constants[3])
-    return matrix, fit
+        cost = (misfit / energy[0]
+                + float(np.sum((np.abs(predicted) ** 2 - p) ** 2)) / energy[1])
+        if best is None or cost < best[0]:
+            best = cost, matrix, fit
+    if best is None:
+        raise ValueError('iterations must be at least 1')
+    return best[1], best[2]
 
 
 def compare(target: ArrayLike, measured: ArrayLike, n_probes: int) -> Verification:

@@ -105,3 +105,16 @@ def test_the_paper_profile_estimate_tracks_the_ground_truth() -> None:
     assert result.ticks_to_lock is not None
     assert result.estimated_fidelity is not None
     assert abs(result.estimated_fidelity - result.fidelity_free_output_phases) < 1e-3
+
+
+def test_the_reconstruction_keeps_what_explains_the_readings_best() -> None:
+    """Recorded probes of a simulated 16x16 paper chip (chip and Haar seed 1609, verify).
+
+    There the alternation between matrix and receivers wanders: its 60th
+    iterate was 1.1e-2 from the true matrix, its first 1.3e-3. The pair
+    that explains the readings best is kept.
+    """
+    from pathlib import Path
+    data = np.load(Path(__file__).parent / 'data' / 'probes_16x16_paper_seed1609.npz')
+    measured, _ = reconstruct_with_receivers(data['inputs'], data['powers'], data['receivers'])
+    assert fidelity_free_output_phases(data['truth'], measured) > 0.998
