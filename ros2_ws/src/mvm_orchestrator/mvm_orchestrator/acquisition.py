@@ -42,9 +42,10 @@ async def lock_mesh(graph: GraphClient, plan: ProgrammingPlan,
     (photonic_mesh.acquisition). The output screen's loops are not touched
     (``calibration.relock``).
     """
-    await graph.set_laser_for(plan)
     if not columns:
+        await graph.set_laser_for(plan)
         return await graph.lock(plan, timeout_s, goal, on_slice), 0
+    # Each column's stage sets the laser for its own plan; then the calibration's.
     passes = await lock_by_columns(graph, columns, settings, timeout_s, goal,
                                    on_slice or (lambda: None))
     await graph.set_laser_for(plan)

@@ -293,8 +293,10 @@ class Orchestrator(Node):
             return self._refuse(response, 'nothing is programmed' if programmed is None
                                 else f'busy {self._busy}')
         try:
-            await lock_mesh(self.graph, programmed.plan, programmed.columns,
-                            float(self._param('lock_timeout_s')))
+            if self.structure.input_stage == 'generator':
+                # A mesh chip's calibration relocks the mesh itself, with the screen off.
+                await lock_mesh(self.graph, programmed.plan, programmed.columns,
+                                float(self._param('lock_timeout_s')))
             calibration = await calibrate_receivers(self.graph, programmed.phases,
                                                     programmed.plan, programmed.columns,
                                                     self._planner.planned_on)
