@@ -231,17 +231,27 @@ def test_after_bad_products_the_mesh_still_multiplies(graph):
     assert max(abs(e) for e in response.power_errors) < 2e-3
 
 
+def _controllers_pid(graph) -> int:
+    """The pid of the process hosting the controllers, from ``photonic up``'s log."""
+    match = re.search(r'started controllers \(pid (\d+)\)', graph.log.read_text())
+    assert match, graph.log.read_text()[-2000:]
+    return int(match.group(1))
+
+
 def test_a_new_goal_preempts_the_running_one(graph):
     client = graph.client
     other = mzi_transfer(0.3 * np.pi, 1.5 * np.pi)
-    # A long receiver calibration (20000 samples, seconds of lockstep) keeps the
-    # first goal running when the second arrives, however fast it locks.
-    client.set_parameter('calibration_samples', 20000)
+    # The controllers are stopped while both goals arrive, so the first cannot
+    # end before the second is accepted however the machine schedules them
+    # (a long calibration raced the second goal's acceptance on a loaded CI).
+    client.spin_until(client.action.server_is_ready, 60, 'the program action')
+    controllers = _controllers_pid(graph)
+    os.kill(controllers, signal.SIGSTOP)
     try:
         first = client.send(PAPER_GATE)
         second = client.send(other)
     finally:
-        client.set_parameter('calibration_samples', 200)
+        os.kill(controllers, signal.SIGCONT)
     first_outcome = client.wait(first.get_result_async(), 120, 'the preempted goal')
     second_outcome = client.wait(second.get_result_async(), 120, 'the new goal')
     assert first_outcome.status == GoalStatus.STATUS_ABORTED
@@ -280,9 +290,7 @@ def test_controllers_that_stop_answering_fail_the_goal_not_the_orchestrator(grap
     """Service calls that time out in concurrent tasks abort the goal; the graph goes on."""
     client = graph.client
     client.spin_until(client.action.server_is_ready, 60, 'the program action')
-    match = re.search(r'started controllers \(pid (\d+)\)', graph.log.read_text())
-    assert match, graph.log.read_text()[-2000:]
-    controllers = int(match.group(1))
+    controllers = _controllers_pid(graph)
     client.set_parameter('service_timeout_s', 3.0)
     os.kill(controllers, signal.SIGSTOP)
     try:

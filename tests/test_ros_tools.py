@@ -39,9 +39,23 @@ class Result:
     err: str
 
 
+def _with_discovery_time(command: list[str]) -> list[str]:
+    """Give a node or service lookup ``DISCOVERY_S`` unless the test chose its --timeout.
+
+    These tests check what the tools print, not how fast discovery is: on a
+    loaded 2-core CI machine a fresh process has taken more than the tools'
+    10 s default to discover the graph.
+    """
+    looks_up = command[0] in ('param', 'lifecycle') or command[:2] == ['service', 'call']
+    if looks_up and '--timeout' not in command:
+        return [*command, '--timeout', str(DISCOVERY_S)]
+    return command
+
+
 def tools(*commands: list[str], timeout_s: float = TOOL_TIMEOUT_S) -> list[Result]:
     """Run ``photonic`` commands at once (they mostly wait for discovery); end them all."""
-    processes = [subprocess.Popen([photonic(), *command], stdout=subprocess.PIPE,
+    processes = [subprocess.Popen([photonic(), *_with_discovery_time(command)],
+                                  stdout=subprocess.PIPE,
                                   stderr=subprocess.PIPE, stdin=subprocess.DEVNULL, text=True)
                  for command in commands]
     deadline = time.monotonic() + timeout_s
@@ -96,7 +110,7 @@ def graph(tmp_path_factory):
     process = start_up(config, folder / 'up.log', '--log-dir', str(folder))
     try:
         # Ready once a controller answers through the tools themselves.
-        ready = tool('lifecycle', 'get', '/mesh/mzi_c0_r0_theta', '--timeout', '30')
+        ready = tool('lifecycle', 'get', '/mesh/mzi_c0_r0_theta')
         assert ready.code == 0 and ready.out.strip() == 'active [3]', ready
         yield process
     finally:
@@ -202,7 +216,7 @@ def test_param_list_get_set_and_a_refused_read_only_set(graph):
 
 def test_lifecycle_deactivate_and_activate_read_back(graph):
     node = '/mesh/mzi_c0_r0_theta'
-    result = tool('lifecycle', 'set', node, 'deactivate', '--timeout', str(DISCOVERY_S))
+    result = tool('lifecycle', 'set', node, 'deactivate')
     assert result.out == 'Transitioning successful\n', result
     state, again, chip = tools(['lifecycle', 'get', node],
                                ['lifecycle', 'set', node, 'deactivate'],
