@@ -29,6 +29,7 @@ Pure Python (no rclpy), so it is tested on its own. A config looks like::
       n_inputs: 9
       characterise: {passes: 3, points: 25, samples: 4}   # optional, mesh chips: bring the
                                # mesh up first (/orchestrator/characterise), plan for it
+      timeout_s: 300           # `photonic mvm`'s limit for each stage (--timeout overrides)
 
 ``program`` turns a target unitary into every section's target and slope and
 the chip's input (calibration) vector with the core's chooser, so a mesh can
@@ -60,7 +61,9 @@ DISCOVERY_MODES = ('auto', 'localhost', 'server')
 # DESIGN.md: localhost discovery saw at most 32 processes per domain.
 LOCALHOST_PROCESS_LIMIT = 30
 _TOP_KEYS = {'chip', 'controllers', 'program', 'discovery', 'discovery_port', 'orchestrator'}
-_ORCHESTRATOR_KEYS = {'parameters', 'target', 'seed', 'inputs', 'n_inputs', 'characterise'}
+_ORCHESTRATOR_KEYS = {'parameters', 'target', 'seed', 'inputs', 'n_inputs', 'characterise',
+                      'timeout_s'}
+DEFAULT_STAGE_TIMEOUT_S = 300.0
 _CHARACTERISE_KEYS = ('passes', 'points', 'samples')
 TARGETS = ('paper_gate', 'haar')
 INPUT_SETS = ('paper', 'random')
@@ -82,6 +85,8 @@ class OrchestratorConfig:
     # The bring-up's passes, points and samples (0: the orchestrator's defaults),
     # or None for no bring-up.
     characterise: dict[str, int] | None = None
+    # ``photonic mvm``'s limit for each stage: start, bring-up, program, each product.
+    timeout_s: float = DEFAULT_STAGE_TIMEOUT_S
 
     def target_matrix(self, n_modes: int) -> np.ndarray:
         """Return the matrix to program: the paper's gate, a seeded Haar unitary or given rows."""
@@ -370,8 +375,13 @@ def _orchestrator(spec: dict[str, Any], structure: ChipStructure, source: str
             raise ConfigError(f'{source}: orchestrator.characterise needs a mesh chip and '
                               f'takes positive integers {", ".join(_CHARACTERISE_KEYS)} (or '
                               f'true); got {spec["characterise"]!r}')
+    timeout_s = spec.get('timeout_s', DEFAULT_STAGE_TIMEOUT_S)
+    if isinstance(timeout_s, bool) or not isinstance(timeout_s, (int, float)) \
+            or not 0 < timeout_s < float('inf'):
+        raise ConfigError(f'{source}: orchestrator.timeout_s {timeout_s!r}: give a positive '
+                          'number of seconds')
     config = OrchestratorConfig(_mapping(spec.get('parameters'), 'orchestrator.parameters'),
-                                target, seed, inputs, n_inputs, characterise)
+                                target, seed, inputs, n_inputs, characterise, float(timeout_s))
     n_modes = structure.layout.n_modes
     config.target_matrix(n_modes)
     config.input_vectors(n_modes)

@@ -81,6 +81,8 @@ def up(args: argparse.Namespace) -> int:
         config = load_config(args.config)
         if mvm and config.orchestrator is None:
             raise ConfigError(f'{args.config}: photonic mvm needs an orchestrator: section')
+        if mvm and args.timeout is not None and not 0 < args.timeout < float('inf'):
+            raise ConfigError(f'--timeout {args.timeout:g}: give a positive number of seconds')
     except ConfigError as error:
         print(f'photonic {args.command}: error: {error}', file=sys.stderr)
         return 2
@@ -112,7 +114,8 @@ def up(args: argparse.Namespace) -> int:
         if mvm:
             from .experiment import Experiment
             report = Path(args.report) if args.report else None
-            experiment = Experiment(config, report, args.timeout)
+            timeout = args.timeout if args.timeout is not None else config.orchestrator.timeout_s
+            experiment = Experiment(config, report, timeout)
             experiment.start()
         elif args.until_locked is not None:
             monitor = _Monitor(config)
@@ -216,8 +219,9 @@ def build_parser() -> argparse.ArgumentParser:
         'run its matrix-vector products, print the table, stop')
     mvm_parser.add_argument('config', help='graph config with an orchestrator: section')
     mvm_parser.add_argument('--report', help='write the results as JSON to this file')
-    mvm_parser.add_argument('--timeout', type=float, default=300.0,
-                            help='limit for programming and for each product (s)')
+    mvm_parser.add_argument('--timeout', type=float,
+                            help='limit for each stage: start, bring-up, programming, each '
+                            "product (s; default: the config's orchestrator.timeout_s, or 300)")
     mvm_parser.add_argument('--log-dir', help='write the output of each process to DIR/<name>.log')
     mvm_parser.set_defaults(run=up, duration=None, until_locked=None)
     add_commands(commands)  # run, topic, service, param, lifecycle (ros_tools.py)

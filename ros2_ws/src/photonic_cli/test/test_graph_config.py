@@ -175,6 +175,8 @@ def test_hosted_controllers_are_split_into_processes_of_per_process_sections():
       'orchestrator': {'target': 'haar', 'inputs': 'random', 'characterise': {'points': 0}}},
      'positive integers'),
     ({'orchestrator': {'characterise': True}}, 'characterise needs a mesh chip'),
+    ({'orchestrator': {'timeout_s': 0}}, r'orchestrator.timeout_s 0: give a positive number'),
+    ({'orchestrator': {'timeout_s': 'long'}}, 'timeout_s .long.: give a positive number'),
 ])
 def test_bad_configs_say_what_is_wrong(document, message):
     with pytest.raises(ConfigError, match=message):
@@ -257,3 +259,12 @@ def test_a_bring_up_turns_on_the_orchestrators_full_detector_view():
     plain = parse_config({'chip': {'chip': 'mesh', 'n_modes': 4},
                           'orchestrator': {'target': 'haar', 'inputs': 'random'}})
     assert 'characterisation' not in plain.orchestrator_parameters()
+    assert plain.orchestrator.timeout_s == 300.0
+
+
+def test_the_shipped_8x8_config_brings_the_mesh_up_and_acquires_by_columns():
+    """mesh8_mvm.yaml is the 8x8 goal's configuration, with stage limits that fit it."""
+    config = load_config(CONFIG_DIR / 'mesh8_mvm.yaml')
+    assert config.orchestrator.characterise is not None
+    assert config.orchestrator_parameters()['acquisition'] == 'columns'
+    assert config.orchestrator.timeout_s >= 1800

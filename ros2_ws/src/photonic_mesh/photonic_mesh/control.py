@@ -75,9 +75,11 @@ class ControllerConfig:
     # The heaters' nominal dynamics (the lag-aware step, see the module doc).
     heater_time_constant_s: float = 0.0
     command_latency_samples: int = 0
-    # With a lag model the sine step takes at most this fraction: at 0.6 a
-    # 25 % error in the model's tau undershoots by 2e-4 of a step (0.9: 1.6e-2).
-    lagged_sine_gain: float = 0.6
+    # With a lag model the sine step takes at most this fraction. 0.9 (the
+    # law's own) locks without ringing with the model's tau 20-25 % off; on
+    # 8x8 paper meshes with 1 ms and one sample of latency it locked in
+    # 243-356 ticks, against 368-480 at 0.6 (benchmarks/lock_speed.py).
+    lagged_sine_gain: float = 0.9
     # Noise-aware gain (with each reading's PR noise, see SectionBank): the
     # per-sample random change of a section's phase the filter allows for.
     phase_process_noise_rad: float = 1e-3
