@@ -232,7 +232,7 @@ def test_after_bad_products_the_mesh_still_multiplies(graph):
 
 
 def _controllers_pid(graph) -> int:
-    """The pid of the process hosting the controllers, from ``photonic up``'s log."""
+    """Return the pid of the process hosting the controllers, from ``photonic up``'s log."""
     match = re.search(r'started controllers \(pid (\d+)\)', graph.log.read_text())
     assert match, graph.log.read_text()[-2000:]
     return int(match.group(1))

@@ -10,7 +10,8 @@ full install the same config can be started with the launch file.
 
 The thin wheel-route equivalents of ros2cli live beside it: ``run``, ``topic``,
 ``service``, ``param``, ``lifecycle`` (parsers in ros_tools.py) and ``bag``
-(parsers in bag_tools.py).
+(parsers in bag_tools.py); ``status`` shows every section of a running graph
+(status.py).
 """
 
 from __future__ import annotations
@@ -28,6 +29,7 @@ import yaml
 
 from .bag_tools import add_parser as add_bag_commands
 from .ros_tools import add_commands
+from .status import add_status_command
 
 if TYPE_CHECKING:
     from .graph_config import GraphConfig
@@ -226,6 +228,7 @@ def build_parser() -> argparse.ArgumentParser:
     mvm_parser.set_defaults(run=up, duration=None, until_locked=None)
     add_commands(commands)  # run, topic, service, param, lifecycle (ros_tools.py)
     add_bag_commands(commands)  # bag info, record, play, reindex (bag_tools.py)
+    add_status_command(commands)  # status (status.py)
     return parser
 
 

@@ -62,7 +62,8 @@ def cli_command(function: Callable[[argparse.Namespace], int]) -> Callable[..., 
             code, text = 2, str(error)
         except (_Interrupted, KeyboardInterrupt):
             return 130
-        print(f'photonic {args.command} {args.verb}: error: {text}', file=sys.stderr)
+        words = ' '.join(w for w in ('photonic', args.command, args.verb) if w)
+        print(f'{words}: error: {text}', file=sys.stderr)
         return code
     return run
 
