@@ -26,7 +26,7 @@ orchestrator:
   inputs: random
   n_inputs: 8
   characterise: {passes: 3, points: 25, samples: 4}
-  timeout_s: 1800         # each stage; the bring-up alone takes ~18 min
+  timeout_s: 3600         # each stage; the bring-up alone takes ~18 min on 2 quiet cores
   parameters:
     run_name: mesh8_mvm
     acquisition: columns

@@ -267,4 +267,15 @@ def test_the_shipped_8x8_config_brings_the_mesh_up_and_acquires_by_columns():
     config = load_config(CONFIG_DIR / 'mesh8_mvm.yaml')
     assert config.orchestrator.characterise is not None
     assert config.orchestrator_parameters()['acquisition'] == 'columns'
-    assert config.orchestrator.timeout_s >= 1800
+    assert config.orchestrator.timeout_s >= 3600
+
+
+@pytest.mark.parametrize('value', ['0', '-5', 'inf'])
+def test_photonic_mvm_refuses_a_timeout_that_is_not_a_positive_time(capsys, value):
+    """Refused before anything starts, with what is allowed."""
+    from photonic_cli.main import build_parser
+    args = build_parser().parse_args(['mvm', str(CONFIG_DIR / 'paper_mvm.yaml'),
+                                      '--timeout', value])
+    assert args.run(args) == 2
+    err = capsys.readouterr().err
+    assert err.startswith('photonic mvm: error: --timeout') and 'positive number' in err, err
