@@ -37,11 +37,16 @@ test-core: setup
 # The demo: the core on its own, then the paper's MVM experiment through the
 # ROS graph (chip node, lifecycle controllers and the orchestrator in
 # lockstep): program the gate, calibrate the receiver, run the nine input
-# vectors, print the table beside the paper's bits, record the bag, shut down.
+# vectors, print the table beside the paper's bits, record the bag, shut down;
+# then draw the paper's figures (Fig. 6a-b from the bag, 8a-c from the report).
 demo: setup
 	@$(IN_ENV) python -m photonic_mesh.demo
 	@$(IN_ENV) photonic mvm \
 		ros2_ws/src/photonic_cli/config/paper_mvm.yaml --report reports/paper_mvm.json
+	@bag=$$(ls -dt bags/*_paper2x2_paper_mvm | head -1) && \
+		$(IN_ENV) photonic plot reports/paper_mvm.json --out reports/figures >/dev/null && \
+		$(IN_ENV) photonic plot "$$bag" --out reports/figures >/dev/null && \
+		echo "demo: report reports/paper_mvm.json, bag $$bag, figures reports/figures/"
 
 lint: setup
 	@$(IN_ENV) python -m pytest tests/test_lint.py $(PYTEST_ARGS)

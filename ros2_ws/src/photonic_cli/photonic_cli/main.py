@@ -11,7 +11,8 @@ full install the same config can be started with the launch file.
 The thin wheel-route equivalents of ros2cli live beside it: ``run``, ``topic``,
 ``service``, ``param``, ``lifecycle`` (parsers in ros_tools.py) and ``bag``
 (parsers in bag_tools.py); ``status`` shows every section of a running graph
-(status.py).
+(status.py) and ``plot`` draws the paper's figures from a bag or a report
+(plots.py).
 """
 
 from __future__ import annotations
@@ -28,6 +29,7 @@ from typing import TYPE_CHECKING
 import yaml
 
 from .bag_tools import add_parser as add_bag_commands
+from .plots import add_plot_command
 from .ros_tools import add_commands
 from .status import add_status_command
 
@@ -229,6 +231,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_commands(commands)  # run, topic, service, param, lifecycle (ros_tools.py)
     add_bag_commands(commands)  # bag info, record, play, reindex (bag_tools.py)
     add_status_command(commands)  # status (status.py)
+    add_plot_command(commands)  # plot (plots.py)
     return parser
 
 
