@@ -39,9 +39,10 @@ def photonic() -> str:
 
 
 def start_up(config: Path, log: Path, *extra: str) -> subprocess.Popen:
-    """Start ``photonic up CONFIG`` with its output in ``log``."""
+    """Start ``photonic up CONFIG --verbose`` with its output, the nodes' too, in ``log``."""
     with open(log, 'wb') as output:
-        return subprocess.Popen([photonic(), 'up', str(config), *extra], stdout=output,
+        return subprocess.Popen([photonic(), 'up', str(config), '--verbose', *extra],
+                                stdout=output,
                                 stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
 
 

@@ -16,11 +16,14 @@ pytestmark = pytest.mark.ros
 
 
 def run_mvm(name, tmp_path, **parameters):
-    """Run ``photonic mvm`` on config/<name>.yaml; return its stdout + stderr and report."""
+    """Run ``photonic mvm`` on config/<name>.yaml; return its stdout + stderr and report.
+
+    The nodes' logs go to ``tmp_path/logs`` (the quiet default, in a known place).
+    """
     report = tmp_path / 'report.json'
     done = subprocess.run([photonic(), 'mvm', str(mvm_config(name, tmp_path, **parameters)),
-                           '--report', str(report)], capture_output=True, text=True,
-                          timeout=300)
+                           '--report', str(report), '--log-dir', str(tmp_path / 'logs')],
+                          capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
     return done.stdout + done.stderr, json.loads(report.read_text())
 
@@ -46,6 +49,13 @@ def test_photonic_mvm_on_a_4x4_mesh(tmp_path):
     assert results['summary']['power_rmse'] < 0.05
     assert results['summary']['phase_bits'] > 5.0
     assert 'power:' in output and 'bits' in output
+    # Quiet: the nodes' INFO lines are in their logs, not on the terminal.
+    assert f'node logs in {tmp_path / "logs"}' in output
+    assert '[INFO]' not in output, output
+    logs = {path.name: path.read_text() for path in (tmp_path / 'logs').iterdir()}
+    assert set(logs) == {'chip.log', 'controllers.log', 'orchestrator.log'}
+    assert '[INFO]' in logs['orchestrator.log'] and 'recording every topic' in logs[
+        'orchestrator.log']
 
 
 def test_photonic_mvm_after_the_bring_up_plans_for_the_measured_mesh(tmp_path):

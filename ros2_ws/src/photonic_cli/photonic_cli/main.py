@@ -79,7 +79,7 @@ def up(args: argparse.Namespace) -> int:
     # The graph's modules (numpy, scipy through the core) load only for up and mvm,
     # so the thin tools start fast.
     from .graph_config import ConfigError, load_config
-    from .processes import discovery_server_argv, free_port, Supervisor
+    from .processes import default_log_dir, discovery_server_argv, free_port, Supervisor
     mvm = args.command == 'mvm'
     try:
         config = load_config(args.config)
@@ -94,8 +94,11 @@ def up(args: argparse.Namespace) -> int:
     workdir = Path(tempfile.mkdtemp(prefix='photonic_up_'))
     params_file = workdir / 'params.yaml'
     params_file.write_text(yaml.safe_dump(config.params_file(), sort_keys=False))
-    log_dir = Path(args.log_dir) if args.log_dir else None
-    supervisor = Supervisor(dict(os.environ), log_dir)
+    log_dir = Path(args.log_dir) if args.log_dir else default_log_dir(Path(args.config))
+    supervisor = Supervisor(dict(os.environ), log_dir, args.verbose)
+    print(f'photonic {args.command}: node logs in {log_dir}'
+          + ('' if args.verbose else ' (warnings and errors shown here; --verbose: all)'),
+          flush=True)
     monitor = None
     experiment = None
     code = 0
@@ -163,6 +166,7 @@ def up(args: argparse.Namespace) -> int:
         if monitor is not None:
             monitor.close()
         results = supervisor.stop(stop_stages([c.name for c in supervisor.children]))
+        supervisor.flush_logs()
         for path in workdir.iterdir():
             path.unlink()
         workdir.rmdir()
@@ -216,7 +220,11 @@ def build_parser() -> argparse.ArgumentParser:
     up_parser.add_argument('--until-locked', type=float, metavar='TIMEOUT_S',
                            help='print the sections and stop once all are locked '
                                 '(exit 1 if not within TIMEOUT_S)')
-    up_parser.add_argument('--log-dir', help='write the output of each process to DIR/<name>.log')
+    up_parser.add_argument('--log-dir', help='write the output of each process to DIR/<name>.log '
+                           '(default: a new folder under $ROS_LOG_DIR or ~/.ros/log)')
+    up_parser.add_argument('--verbose', action='store_true',
+                           help="stream every process's output here too, not only warnings "
+                           'and errors')
     up_parser.set_defaults(run=up)
     mvm_parser = commands.add_parser(
         'mvm', help="start the graph with the orchestrator, program the config's target, "
@@ -226,7 +234,11 @@ def build_parser() -> argparse.ArgumentParser:
     mvm_parser.add_argument('--timeout', type=float,
                             help='limit for each stage: start, bring-up, programming, each '
                             "product (s; default: the config's orchestrator.timeout_s, or 300)")
-    mvm_parser.add_argument('--log-dir', help='write the output of each process to DIR/<name>.log')
+    mvm_parser.add_argument('--log-dir', help='write the output of each process to DIR/<name>.log '
+                            '(default: a new folder under $ROS_LOG_DIR or ~/.ros/log)')
+    mvm_parser.add_argument('--verbose', action='store_true',
+                            help="stream every process's output here too, not only warnings "
+                            'and errors')
     mvm_parser.set_defaults(run=up, duration=None, until_locked=None)
     add_commands(commands)  # run, topic, service, param, lifecycle (ros_tools.py)
     add_bag_commands(commands)  # bag info, record, play, reindex (bag_tools.py)

@@ -3,15 +3,18 @@
 from __future__ import annotations
 
 import ctypes
+from dataclasses import dataclass
 import os
+from pathlib import Path
+import re
 import shutil
 import signal
 import socket
 import subprocess
+import sys
+import threading
 import time
-from dataclasses import dataclass
-from pathlib import Path
-from typing import Sequence
+from typing import IO, Sequence
 
 from ament_index_python.packages import get_package_prefix, PackageNotFoundError
 
@@ -48,29 +51,80 @@ class Child:
     process: subprocess.Popen
 
 
-class Supervisor:
-    """Starts processes, stops all of them when one fails or on request."""
+# What reaches the terminal from a child whose output goes to its log file:
+# ROS warnings and errors (rcutils' console format) and Python tracebacks.
+_LOUD = re.compile(rb'^\[(WARN|ERROR|FATAL)\]')
+_TRACEBACK = b'Traceback (most recent call last):'
 
-    def __init__(self, env: dict[str, str] | None = None, log_dir: Path | None = None) -> None:
+
+def is_loud(line: bytes, in_traceback: bool) -> tuple[bool, bool]:
+    """Tell whether ``line`` goes to the terminal too, and whether a traceback goes on."""
+    if line.startswith(_TRACEBACK):
+        return True, True
+    if in_traceback and not line.startswith(b'['):   # until the next log line
+        return True, True
+    return bool(_LOUD.match(line)), False
+
+
+def default_log_dir(config: Path) -> Path:
+    """Return ``$ROS_LOG_DIR`` (or ``$ROS_HOME/log``, ``~/.ros/log``)/photonic_<stamp>_<config>."""
+    root = os.environ.get('ROS_LOG_DIR') or str(
+        Path(os.environ.get('ROS_HOME') or Path.home() / '.ros') / 'log')
+    stamp = time.strftime('%Y%m%dT%H%M%S')
+    return Path(root).expanduser() / f'photonic_{stamp}_{config.stem}'
+
+
+class Supervisor:
+    """Starts processes, stops all of them when one fails or on request.
+
+    With ``log_dir`` each child's output goes to ``log_dir/<name>.log`` and
+    only its warnings, errors and tracebacks to this process's stdout too
+    (every line with ``verbose``); without, children share the terminal.
+    """
+
+    def __init__(self, env: dict[str, str] | None = None, log_dir: Path | None = None,
+                 verbose: bool = False) -> None:
         self.env = dict(os.environ if env is None else env)
         self.log_dir = log_dir
+        self.verbose = verbose
         self.children: list[Child] = []
+        self._pumps: list[threading.Thread] = []
 
     def start(self, name: str, argv: Sequence[str]) -> Child:
-        """Start ``argv`` as a child named ``name`` (output to log_dir/name.log if set)."""
-        output = None
-        if self.log_dir is not None:
-            self.log_dir.mkdir(parents=True, exist_ok=True)
-            output = open(self.log_dir / f'{name}.log', 'wb')
-        process = subprocess.Popen(list(argv), env=self.env, stdout=output,
-                                   stderr=subprocess.STDOUT if output else None,
+        """Start ``argv`` as a child named ``name`` (output as the class doc says)."""
+        piped = self.log_dir is not None
+        process = subprocess.Popen(list(argv), env=self.env,
+                                   stdout=subprocess.PIPE if piped else None,
+                                   stderr=subprocess.STDOUT if piped else None,
                                    stdin=subprocess.DEVNULL, preexec_fn=_die_with_parent,
                                    start_new_session=True)
-        if output is not None:
-            output.close()
+        if piped:
+            assert self.log_dir is not None and process.stdout is not None
+            self.log_dir.mkdir(parents=True, exist_ok=True)
+            pump = threading.Thread(target=self._pump, name=f'log_{name}', daemon=True,
+                                    args=(process.stdout, self.log_dir / f'{name}.log'))
+            pump.start()
+            self._pumps.append(pump)
         child = Child(name, process)
         self.children.append(child)
         return child
+
+    def _pump(self, stream: IO[bytes], path: Path) -> None:
+        in_traceback = False
+        with stream, open(path, 'wb') as log:
+            for line in stream:
+                log.write(line)
+                log.flush()
+                loud, in_traceback = is_loud(line, in_traceback)
+                if loud or self.verbose:
+                    sys.stdout.buffer.write(line)
+                    sys.stdout.flush()
+
+    def flush_logs(self, timeout_s: float = 5.0) -> None:
+        """Wait until the stopped children's output is in their logs (and on the terminal)."""
+        deadline = time.monotonic() + timeout_s
+        for pump in self._pumps:
+            pump.join(max(0.0, deadline - time.monotonic()))
 
     def failed(self) -> list[Child]:
         """Children that exited (any exit is a failure while the graph should run)."""

@@ -1,11 +1,14 @@
-"""The supervisor of ``photonic up``: the order and escalation of a stop (no ROS needed)."""
+"""The supervisor of ``photonic up``: a stop's order and escalation, the children's logs.
+
+No ROS needed.
+"""
 
 import signal
 import sys
 import time
 
 from photonic_cli.main import stop_stages
-from photonic_cli.processes import Supervisor
+from photonic_cli.processes import is_loud, Supervisor
 
 # A child that notes when it got SIGINT and ends 0.3 s later, or ignores SIGINT.
 CHILD = """
@@ -64,3 +67,40 @@ def test_a_child_that_ignores_sigint_and_sigterm_is_killed_and_the_next_stage_go
     assert results == {'chip': -signal.SIGKILL, 'controllers': 0}
     assert log.read_text().split() == ['chip', 'controllers']
     assert 6.0 <= elapsed < 20.0  # 1 s after SIGINT, 5 s after SIGTERM, then SIGKILL
+
+
+def test_warnings_errors_and_tracebacks_are_loud_info_is_not():
+    lines = [b'[INFO] [1.0] [chip]: stepping\n',
+             b'[WARN] [1.1] [chip]: lockstep timeout\n',
+             b'[ERROR] [1.2] [orchestrator]: programming failed\n',
+             b'Traceback (most recent call last):\n',
+             b'  File "x.py", line 1, in <module>\n',
+             b'ValueError: bad\n',
+             b'[INFO] [1.3] [chip]: stopping\n',
+             b'plain line\n']
+    loud, going = [], False
+    for line in lines:
+        shown, going = is_loud(line, going)
+        loud.append(shown)
+    assert loud == [False, True, True, True, True, True, False, False]
+
+
+TALKER = """
+import sys
+print('[INFO] [1.0] [chip]: one')
+print('[WARN] [1.1] [chip]: two')
+print('[INFO] [1.2] [chip]: three', flush=True)
+"""
+
+
+def test_a_child_s_output_goes_to_its_log_and_only_warnings_to_the_terminal(tmp_path, capfd):
+    for verbose, folder in ((False, tmp_path / 'quiet'), (True, tmp_path / 'verbose')):
+        supervisor = Supervisor(log_dir=folder, verbose=verbose)
+        child = supervisor.start('chip', [sys.executable, '-c', TALKER])
+        assert child.process.wait(30) == 0
+        supervisor.flush_logs()
+        assert (folder / 'chip.log').read_text().splitlines() == [
+            '[INFO] [1.0] [chip]: one', '[WARN] [1.1] [chip]: two', '[INFO] [1.2] [chip]: three']
+        shown = capfd.readouterr().out.splitlines()
+        assert shown == ((folder / 'chip.log').read_text().splitlines() if verbose
+                         else ['[WARN] [1.1] [chip]: two'])
