@@ -210,6 +210,14 @@ class _Monitor:
         self._rclpy.try_shutdown(context=self.context)
 
 
+def _add_log_options(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument('--log-dir', help='write the output of each process to DIR/<name>.log '
+                        '(default: a new folder under $ROS_LOG_DIR or ~/.ros/log)')
+    parser.add_argument('--verbose', action='store_true',
+                        help="stream every process's output here too, not only warnings and "
+                        'errors')
+
+
 def build_parser() -> argparse.ArgumentParser:
     """Build the argument parser of ``photonic``."""
     parser = argparse.ArgumentParser(prog='photonic', description=__doc__.splitlines()[0])
@@ -220,11 +228,7 @@ def build_parser() -> argparse.ArgumentParser:
     up_parser.add_argument('--until-locked', type=float, metavar='TIMEOUT_S',
                            help='print the sections and stop once all are locked '
                                 '(exit 1 if not within TIMEOUT_S)')
-    up_parser.add_argument('--log-dir', help='write the output of each process to DIR/<name>.log '
-                           '(default: a new folder under $ROS_LOG_DIR or ~/.ros/log)')
-    up_parser.add_argument('--verbose', action='store_true',
-                           help="stream every process's output here too, not only warnings "
-                           'and errors')
+    _add_log_options(up_parser)
     up_parser.set_defaults(run=up)
     mvm_parser = commands.add_parser(
         'mvm', help="start the graph with the orchestrator, program the config's target, "
@@ -234,11 +238,7 @@ def build_parser() -> argparse.ArgumentParser:
     mvm_parser.add_argument('--timeout', type=float,
                             help='limit for each stage: start, bring-up, programming, each '
                             "product (s; default: the config's orchestrator.timeout_s, or 300)")
-    mvm_parser.add_argument('--log-dir', help='write the output of each process to DIR/<name>.log '
-                            '(default: a new folder under $ROS_LOG_DIR or ~/.ros/log)')
-    mvm_parser.add_argument('--verbose', action='store_true',
-                            help="stream every process's output here too, not only warnings "
-                            'and errors')
+    _add_log_options(mvm_parser)
     mvm_parser.set_defaults(run=up, duration=None, until_locked=None)
     add_commands(commands)  # run, topic, service, param, lifecycle (ros_tools.py)
     add_bag_commands(commands)  # bag info, record, play, reindex (bag_tools.py)
