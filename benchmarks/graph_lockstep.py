@@ -72,7 +72,8 @@ def graph_ticks_per_second(n: int, mode: str, ticks: int) -> float:
     executor.add_node(observer)
     first, last = 100, 100 + ticks
     with open(workdir / 'up.log', 'wb') as log:
-        process = subprocess.Popen([shutil.which('photonic') or 'photonic', 'up', str(config)],
+        process = subprocess.Popen([shutil.which('photonic') or 'photonic', 'up', str(config),
+                                    '--verbose'],
                                    stdout=log, stderr=subprocess.STDOUT,
                                    stdin=subprocess.DEVNULL)
     try:

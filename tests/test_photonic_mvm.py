@@ -128,7 +128,8 @@ def test_photonic_mvm_paper_records_a_bag_both_readers_accept(tmp_path):
             f'{topic}: {max(values) + 1 - len(set(values))} samples missing')
     # The end too: photonic up stops the chip first, and the chip stays until
     # the recorder holds its last sample, the controllers' answers included.
-    (last,) = re.findall(r'stopping: the last sample published is (\d+)', output)
+    (last,) = re.findall(r'stopping: the last sample published is (\d+)',
+                         (tmp_path / 'logs' / 'chip.log').read_text())
     assert {max(samples[t]) for t in LOCKSTEP_TOPICS} == {int(last)}
     assert all(max(samples[t]) <= int(last) for t in STATE_TOPICS)
 
