@@ -208,7 +208,9 @@ class Experiment:
         executor.add_node(node)
         truth = GroundTruthLog()
         truth.listen(node, self.config.structure)
+        progress = Progress(console)
         try:
+            progress.show("starting the graph: waiting for the orchestrator's program action")
             action = ActionClient(node, ProgramMesh, '/orchestrator/program')
             # The whole graph starts meanwhile: at 16x16 on 2 cores that took over 30 s.
             _spin_until(executor, action.server_is_ready, self.timeout_s,
@@ -219,14 +221,15 @@ class Experiment:
 
             def on_feedback(message: Any) -> None:
                 fb = message.feedback
-                if time.monotonic() - last[0] > 1.0:
+                if progress.live or time.monotonic() - last[0] > 1.0:
                     last[0] = time.monotonic()
-                    console.print(f'  programming: {fb.sections_locked}/{fb.sections_total} '
+                    progress.show(f'programming: {fb.sections_locked}/{fb.sections_total} '
                                   f'sections locked, worst PR error {fb.worst_pr_error:.2e}, '
                                   f'sample {fb.sample}')
             # Created now, so it is matched both ways long before the first product.
             client = node.create_client(MatrixVectorProduct, '/orchestrator/multiply')
-            bring_up = self._characterise(node, executor, console)
+            bring_up = self._characterise(node, executor, console, progress)
+            progress.show('programming: sending the goal')
             handle = _send_goal(executor, action, goal, on_feedback, self.stop, self.timeout_s)
             outcome = _wait(executor, handle.get_result_async(), self.timeout_s, 'programming',
                             self.stop)
@@ -247,7 +250,8 @@ class Experiment:
             _spin_until(executor, client.service_is_ready, 30.0,
                         "waiting for the orchestrator's multiply service", self.stop)
             products = []
-            for x in inputs:
+            for k, x in enumerate(inputs):
+                progress.show(f'product {k + 1}/{len(inputs)}')
                 request = MatrixVectorProduct.Request(input_real=x.real.tolist(),
                                                       input_imag=x.imag.tolist())
                 response = _wait(executor, client.call_async(request), self.timeout_s,
@@ -255,14 +259,17 @@ class Experiment:
                 if not response.success:
                     raise ExperimentError(f'product refused: {response.message}')
                 products.append(_product_dict(response))
+            progress.stop()
             results = self._report(program, products, true_figures, console, bring_up)
         finally:
+            progress.stop()
             executor.shutdown()
             node.destroy_node()
             rclpy.try_shutdown(context=context)
         return results
 
-    def _characterise(self, node: Any, executor: Any, console: Any) -> dict[str, Any] | None:
+    def _characterise(self, node: Any, executor: Any, console: Any,
+                      progress: Progress) -> dict[str, Any] | None:
         """Bring the mesh up through the orchestrator when the config asks for it."""
         orchestrator = self.config.orchestrator
         assert orchestrator is not None
@@ -272,6 +279,8 @@ class Experiment:
         client = node.create_client(Characterise, '/orchestrator/characterise')
         _spin_until(executor, client.service_is_ready, self.timeout_s,
                     "waiting for the orchestrator's characterise service", self.stop)
+        progress.show('bringing the mesh up (characterise: heater sweeps read by the '
+                      "sections' own detectors)")
         request = Characterise.Request(**orchestrator.characterise)
         response = _wait(executor, client.call_async(request), self.timeout_s,
                          'the characterisation', self.stop)
@@ -335,6 +344,30 @@ class Experiment:
             self.report.write_text(json.dumps(results, indent=2))
             console.print(f'report: {self.report}')
         return results
+
+
+class Progress:
+    """What the run is doing now: a spinner line on a terminal, a printed line in logs."""
+
+    def __init__(self, console: Any) -> None:
+        self.console = console
+        self.live = console.is_terminal
+        self._status = console.status('') if self.live else None
+        if self._status is not None:
+            self._status.start()
+
+    def show(self, text: str) -> None:
+        """Say what the run does now."""
+        if self._status is not None:
+            self._status.update(text)
+        else:
+            self.console.print(f'  {text}')
+
+    def stop(self) -> None:
+        """End the spinner (no-op in logs, or when already stopped)."""
+        if self._status is not None:
+            self._status.stop()
+            self._status = None
 
 
 def _product_dict(response: Any) -> dict[str, Any]:
