@@ -93,6 +93,8 @@ class Supervisor:
     def start(self, name: str, argv: Sequence[str]) -> Child:
         """Start ``argv`` as a child named ``name`` (output as the class doc says)."""
         piped = self.log_dir is not None
+        if self.log_dir is not None:
+            self.log_dir.mkdir(parents=True, exist_ok=True)
         process = subprocess.Popen(list(argv), env=self.env,
                                    stdout=subprocess.PIPE if piped else None,
                                    stderr=subprocess.STDOUT if piped else None,
@@ -100,7 +102,6 @@ class Supervisor:
                                    start_new_session=True)
         if piped:
             assert self.log_dir is not None and process.stdout is not None
-            self.log_dir.mkdir(parents=True, exist_ok=True)
             pump = threading.Thread(target=self._pump, name=f'log_{name}', daemon=True,
                                     args=(process.stdout, self.log_dir / f'{name}.log'))
             pump.start()
@@ -110,15 +111,20 @@ class Supervisor:
         return child
 
     def _pump(self, stream: IO[bytes], path: Path) -> None:
-        in_traceback = False
+        # Reads to the end whatever happens to the terminal: a child whose pipe
+        # fills blocks on its next write.
+        in_traceback, echo = False, True
         with stream, open(path, 'wb') as log:
             for line in stream:
                 log.write(line)
                 log.flush()
                 loud, in_traceback = is_loud(line, in_traceback)
-                if loud or self.verbose:
-                    sys.stdout.buffer.write(line)
-                    sys.stdout.flush()
+                if echo and (loud or self.verbose):
+                    try:
+                        sys.stdout.buffer.write(line)
+                        sys.stdout.flush()
+                    except (OSError, ValueError):   # closed (a pipe's reader left)
+                        echo = False
 
     def flush_logs(self, timeout_s: float = 5.0) -> None:
         """Wait until the stopped children's output is in their logs (and on the terminal)."""

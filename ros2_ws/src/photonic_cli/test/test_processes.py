@@ -104,3 +104,32 @@ def test_a_child_s_output_goes_to_its_log_and_only_warnings_to_the_terminal(tmp_
         shown = capfd.readouterr().out.splitlines()
         assert shown == ((folder / 'chip.log').read_text().splitlines() if verbose
                          else ['[WARN] [1.1] [chip]: two'])
+
+
+class _ClosedTerminal:
+    """A stdout whose reader has gone (``photonic up | head`` after head exits)."""
+
+    class buffer:  # noqa: N801 (sys.stdout.buffer's name)
+        @staticmethod
+        def write(data):
+            raise BrokenPipeError(32, 'Broken pipe')
+
+    @staticmethod
+    def flush():
+        raise BrokenPipeError(32, 'Broken pipe')
+
+
+def test_a_closed_terminal_does_not_block_a_child_s_log(tmp_path, monkeypatch):
+    # 4000 warnings (~200 kB) would fill a pipe that nobody read any more.
+    many = ('for k in range(4000):\n'
+            '    print(f"[WARN] [1.0] [chip]: {k:06d}" + "x" * 30)\n')
+    monkeypatch.setattr(sys, 'stdout', _ClosedTerminal())
+    supervisor = Supervisor(log_dir=tmp_path)
+    child = supervisor.start('chip', [sys.executable, '-c', many])
+    try:
+        assert child.process.wait(60) == 0
+        supervisor.flush_logs()
+    finally:
+        supervisor.stop()
+    lines = (tmp_path / 'chip.log').read_text().splitlines()
+    assert len(lines) == 4000 and lines[-1].startswith('[WARN] [1.0] [chip]: 003999')
