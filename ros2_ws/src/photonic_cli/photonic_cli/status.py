@@ -32,6 +32,7 @@ _KNOB_MARKS = {'theta': 'θ', 'phi': 'φ', 'psi': 'ψ', 'delta': 'δ'}
 # A section whose newest state is older than this (wall time) is shown as silent.
 STALE_S = 2.0
 REFRESH_HZ = 4.0
+REDISCOVER_S = 2.0   # the live view looks for new sections this often
 DETAIL_ROWS = 12
 
 
@@ -193,17 +194,22 @@ class _Watcher:
 
     def __init__(self, session: Session, section_ids: list[str]) -> None:
         from diagnostic_msgs.msg import DiagnosticArray
-        from photonic_interfaces.msg import SectionState
         from photonic_ros import names, qos
         self.states: dict[str, Any] = {}
         self.heard: dict[str, float] = {}
         self.diagnostic: Any | None = None
-        for section_id in section_ids:
-            session.node.create_subscription(SectionState, names.section_state(section_id),
-                                             self._on_state, qos.NEWEST)
+        self.watch(session, section_ids)
         # Transient local: the chip's last status at once (it publishes about every second).
         session.node.create_subscription(DiagnosticArray, names.DIAGNOSTICS,
                                          self._on_diagnostics, qos.LATCHED)
+
+    def watch(self, session: Session, section_ids: Iterable[str]) -> None:
+        """Subscribe to these sections' states."""
+        from photonic_interfaces.msg import SectionState
+        from photonic_ros import names, qos
+        for section_id in section_ids:
+            session.node.create_subscription(SectionState, names.section_state(section_id),
+                                             self._on_state, qos.NEWEST)
 
     def _on_state(self, msg: Any) -> None:
         self.states[msg.section_id] = msg
@@ -219,15 +225,21 @@ class _Watcher:
         return {s: now - t for s, t in self.heard.items()}
 
 
+def _found_sections(session: Session) -> list[str]:
+    return sort_sections(m['id'] for name, types in session.node.get_topic_names_and_types()
+                         if STATE_TYPE in types and (m := _STATE_TOPIC.match(name)))
+
+
 def _sections(session: Session, spin_time: float) -> list[str]:
-    def found() -> list[str]:
-        return sorted(m['id'] for name, types in session.node.get_topic_names_and_types()
-                      if STATE_TYPE in types and (m := _STATE_TOPIC.match(name)))
-    sections = session.settle(found, spin_time)
-    if not sections:
+    """Wait for a first section state topic, then until discovery settles (0.5 s)."""
+    # Node names can be discovered before their topics: settling on the names
+    # alone could end with no section at all.
+    deadline = time.monotonic() + spin_time
+    if not session.wait(lambda: bool(_found_sections(session)), spin_time):
         raise ToolError(f'no section states (/mesh/<id>/state) in the graph after '
                         f'{spin_time:g} s: is a graph running in this ROS_DOMAIN_ID?')
-    return sort_sections(sections)
+    return session.settle(lambda: _found_sections(session),
+                          max(0.5, deadline - time.monotonic()))
 
 
 @cli_command
@@ -250,9 +262,15 @@ def status(args: argparse.Namespace) -> int:
         console = Console()
         with Live(console=console, refresh_per_second=REFRESH_HZ, screen=False) as live:
             while True:
-                live.update(view(watcher.states, section_ids, watcher.ages(),
-                                 watcher.diagnostic, console.width))
-                session.wait(lambda: False, 1.0 / REFRESH_HZ)
+                for _ in range(int(REDISCOVER_S * REFRESH_HZ)):
+                    live.update(view(watcher.states, section_ids, watcher.ages(),
+                                     watcher.diagnostic, console.width))
+                    session.wait(lambda: False, 1.0 / REFRESH_HZ)
+                # Sections discovered (or started) later join the view.
+                later = [s for s in _found_sections(session) if s not in section_ids]
+                if later:
+                    watcher.watch(session, later)
+                    section_ids = sort_sections([*section_ids, *later])
 
 
 def add_status_command(commands: Any) -> None:
