@@ -26,15 +26,13 @@ import argparse
 from dataclasses import dataclass
 import json
 from pathlib import Path
-import re
 from typing import Any
 
 import numpy as np
 
 from .session import cli_command, ToolError
+from .status import state_topic_section, place, STATE_TYPE
 
-STATE_TYPE = 'photonic_interfaces/msg/SectionState'
-_STATE_TOPIC = re.compile(r'^/mesh/(?P<id>[A-Za-z0-9_]+)/state$')
 TOLERANCE = 1e-3  # the loops' default lock tolerance, drawn for reference
 MAX_SECTIONS_DRAWN = 8
 
@@ -62,7 +60,7 @@ def read_traces(path: Path) -> dict[str, SectionTrace]:
     try:
         info = open_bag(path)
         topics = [t.name for t in info.topics
-                  if t.type_name == STATE_TYPE and _STATE_TOPIC.match(t.name)]
+                  if t.type_name == STATE_TYPE and state_topic_section(t.name)]
         if not topics:
             raise ToolError(f'{path} holds no section states (/mesh/<id>/state, '
                             f'{STATE_TYPE}): nothing to plot')
@@ -82,16 +80,17 @@ def read_traces(path: Path) -> dict[str, SectionTrace]:
     return traces
 
 
-def _column_of(section_id: str) -> str | None:
-    match = re.match(r'^mzi_c(\d+)_', section_id)
-    return f'c{match.group(1)}' if match else None
+def _pyplot() -> Any:
+    """Return pyplot on the Agg backend (files only: no display is needed)."""
+    import matplotlib
+    matplotlib.use('Agg')
+    from matplotlib import pyplot
+    return pyplot
 
 
 def lock_figure(traces: dict[str, SectionTrace], title: str) -> Any:
     """Return Fig. 6a-b: PR against target (top) and |error| on a log scale (bottom)."""
-    import matplotlib
-    matplotlib.use('Agg')
-    from matplotlib import pyplot as plt
+    plt = _pyplot()
     figure, (top, bottom) = plt.subplots(2, 1, sharex=True, figsize=(8, 6))
     drawn = sorted(traces)[:MAX_SECTIONS_DRAWN]
     for section_id in drawn:
@@ -116,14 +115,12 @@ def column_figure(traces: dict[str, SectionTrace], title: str) -> Any | None:
     """Return the largest |error| of each mesh column over the samples (None: no mesh)."""
     columns: dict[str, list[SectionTrace]] = {}
     for section_id, trace in traces.items():
-        column = _column_of(section_id)
-        if column is not None:
-            columns.setdefault(column, []).append(trace)
+        where = place(section_id)
+        if where.order[0] == 1:     # a mesh column, c<k>
+            columns.setdefault(where.column, []).append(trace)
     if len(columns) < 2:
         return None
-    import matplotlib
-    matplotlib.use('Agg')
-    from matplotlib import pyplot as plt
+    plt = _pyplot()
     figure, axes = plt.subplots(figsize=(8, 4.5))
     colours = plt.get_cmap('viridis')(np.linspace(0, 1, len(columns)))
     for colour, column in zip(colours, sorted(columns, key=lambda c: int(c[1:]))):
@@ -157,9 +154,7 @@ def mvm_arrays(report: dict[str, Any]) -> dict[str, np.ndarray]:
 
 def mvm_figure(arrays: dict[str, np.ndarray], title: str) -> Any:
     """Return Fig. 8a-b: measured against expected power ratio and phase, and the errors."""
-    import matplotlib
-    matplotlib.use('Agg')
-    from matplotlib import pyplot as plt
+    plt = _pyplot()
     figure, axes = plt.subplots(2, 2, figsize=(9, 7))
     for column, (kind, unit) in enumerate((('power_ratios', ''), ('relative_phases', ' (rad)'))):
         expected = arrays[f'expected_{kind}']
@@ -201,9 +196,7 @@ def output_fields(power_ratios: np.ndarray, relative_phases: np.ndarray) -> np.n
 
 def complex_figure(arrays: dict[str, np.ndarray], title: str) -> Any:
     """Return Fig. 8c: expected and measured output fields ``sqrt(PR) e^{i chi}``."""
-    import matplotlib
-    matplotlib.use('Agg')
-    from matplotlib import pyplot as plt
+    plt = _pyplot()
     expected = output_fields(arrays['expected_power_ratios'], arrays['expected_relative_phases'])
     measured = output_fields(arrays['measured_power_ratios'], arrays['measured_relative_phases'])
     figure, ax = plt.subplots(figsize=(6, 6))
@@ -222,9 +215,8 @@ def complex_figure(arrays: dict[str, np.ndarray], title: str) -> Any:
 
 
 def _save(figure: Any, path: Path) -> Path:
-    from matplotlib import pyplot as plt
     figure.savefig(path, dpi=110)
-    plt.close(figure)
+    _pyplot().close(figure)
     return path
 
 

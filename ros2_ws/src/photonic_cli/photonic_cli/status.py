@@ -225,9 +225,15 @@ class _Watcher:
         return {s: now - t for s, t in self.heard.items()}
 
 
+def state_topic_section(name: str) -> str | None:
+    """Return the section id of a ``/mesh/<id>/state`` topic name, else None."""
+    match = _STATE_TOPIC.match(name)
+    return match['id'] if match else None
+
+
 def _found_sections(session: Session) -> list[str]:
-    return sort_sections(m['id'] for name, types in session.node.get_topic_names_and_types()
-                         if STATE_TYPE in types and (m := _STATE_TOPIC.match(name)))
+    return sort_sections(section for name, types in session.node.get_topic_names_and_types()
+                         if STATE_TYPE in types and (section := state_topic_section(name)))
 
 
 def _sections(session: Session, spin_time: float) -> list[str]:
