@@ -4,8 +4,8 @@
 The sections are the graph's ``/mesh/<id>/state`` topics (SectionState), so
 the view needs no config. It reads them best effort with a queue of one: a
 viewer sees the newest state and never holds a controller's writer back.
-The chip's line comes from its ``/diagnostics`` status (a graph without a
-chip has none). ``--once`` prints
+The chip's line comes from its ``/diagnostics`` status, the first published
+after the viewer starts (a graph without a chip has none). ``--once`` prints
 one line per section, its id first, for scripts; the live view (rich)
 redraws a grid of columns by rows, coloured by state, with the sections
 that are not locked listed below it, worst first.
@@ -199,9 +199,11 @@ class _Watcher:
         self.heard: dict[str, float] = {}
         self.diagnostic: Any | None = None
         self.watch(session, section_ids)
-        # Transient local: the chip's last status at once (it publishes about every second).
+        # Volatile: only statuses published from now on (about one a second). A
+        # transient-local reader is handed the writer's old ones first, and --once
+        # printed one from before the sections had started.
         session.node.create_subscription(DiagnosticArray, names.DIAGNOSTICS,
-                                         self._on_diagnostics, qos.LATCHED)
+                                         self._on_diagnostics, qos.TELEMETRY)
 
     def watch(self, session: Session, section_ids: Iterable[str]) -> None:
         """Subscribe to these sections' states."""
