@@ -1,22 +1,22 @@
-r"""One section's loop on the core's vectorised ``SectionBank`` of size one (pure, no rclpy).
+r"""One section's loop on the core's ``ScalarSection`` (pure, no rclpy).
 
 The node hands ``SectionLoop`` each photocurrent group's reading; once
 every group of a sample is in, ``step`` measures it (dark samples, laser
 off, update a running mean of each detector's dark current; lit samples
 give ``PR = (I_sensor - I_dark) / sum(I_total - I_dark)``, paper Eq. 2, and
-the sinusoid's amplitude), steps the bank with ``dt`` from the stamps of
-consecutive samples and returns the heater power to command. The scalar
-properties read the bank's single entry.
+the sinusoid's amplitude), steps the loop with ``dt`` from the stamps of
+consecutive samples and returns the heater power to command. Plain floats
+throughout: numpy's per-call cost on one section's handful of numbers was
+most of a controller's callback.
 """
 
 from __future__ import annotations
 
+import math
 from typing import Any, Optional
 
-import numpy as np
 from photonic_interfaces.msg import Photocurrents
-from photonic_mesh.control import SectionBank
-from photonic_mesh.measurement import Measurement
+from photonic_mesh.scalar_loop import scalar_reading, ScalarSection
 
 from .parameters import controller_config
 from .wiring import LocalWiring, stamp_seconds
@@ -26,33 +26,33 @@ from .wiring import LocalWiring, stamp_seconds
 MAX_PENDING_SAMPLES = 64
 
 
-def make_bank(values: dict[str, Any], power_w: float, active: bool) -> SectionBank:
-    """Return a bank of one loop from parameter values, holding ``power_w``."""
-    bank = SectionBank(controller_config(values), 1)
-    bank.set_targets([values['target_pr']], [values['slope']])
-    bank.power[:] = power_w
-    bank.active[:] = active
-    return bank
+def make_section(values: dict[str, Any], power_w: float, active: bool) -> ScalarSection:
+    """Return a section loop from parameter values, holding ``power_w``."""
+    section = ScalarSection(controller_config(values))
+    section.set_target(values['target_pr'], values['slope'])
+    section.power = float(power_w)
+    section.active = active
+    return section
 
 
 class SectionLoop:
-    """A configured section loop: its wiring, its bank and the stream of samples it reads.
+    """A configured section loop: its wiring, its control state and the samples it reads.
 
     ``logger`` (the node's) takes the warnings about dropped, malformed and
     restarted samples.
     """
 
-    def __init__(self, wiring: LocalWiring, bank: SectionBank, logger: Any) -> None:
+    def __init__(self, wiring: LocalWiring, section: ScalarSection, logger: Any) -> None:
         self.wiring = wiring
-        self.bank = bank
-        self._measurement = Measurement((wiring.wiring,))
+        self.section = section
         self._logger = logger
         self._pending: dict[int, dict[str, Photocurrents]] = {}
         self._last_sample: Optional[int] = None
         self._last_stamp_s: Optional[float] = None
-        self._dark = np.zeros(len(wiring.detector_ids))
+        self._dark = [0.0] * len(wiring.detector_ids)
         self.dark_count = 0
-        self._positions: dict[str, tuple[list[str], np.ndarray, np.ndarray]] = {}
+        # Per group: the detector ids last seen and (local index, index in the message).
+        self._positions: dict[str, tuple[list[str], list[tuple[int, int]]]] = {}
         self.loop_period_s = float('nan')
         self.measured_pr = float('nan')
         self.amplitude = float('nan')
@@ -60,32 +60,32 @@ class SectionLoop:
     @property
     def power_w(self) -> float:
         """Return the heater power the loop commands (W)."""
-        return float(self.bank.power[0])
+        return self.section.power
 
     @property
     def target_pr(self) -> float:
         """Return the target PR."""
-        return float(self.bank.target[0])
+        return self.section.target
 
     @property
     def slope(self) -> int:
         """Return the slope sign the loop locks on."""
-        return int(self.bank.slope[0])
+        return int(self.section.slope)
 
     @property
     def locked(self) -> bool:
         """Return whether the loop is locked."""
-        return bool(self.bank.locked[0])
+        return self.section.locked
 
     @property
     def saturated(self) -> bool:
         """Return whether the target is out of reach (the loop holds the nearest extremum)."""
-        return bool(self.bank.saturated[0])
+        return self.section.saturated
 
     @property
     def settled(self) -> bool:
         """Return whether the loop is locked or done climbing to the extremum."""
-        return bool(self.bank.settled[0])
+        return self.section.settled
 
     def add(self, group: str, msg: Photocurrents) -> Optional[dict[str, Photocurrents]]:
         """Buffer a group's reading; return the sample's readings once every group arrived."""
@@ -114,7 +114,7 @@ class SectionLoop:
 
     def step(self, sample: int, readings: dict[str, Photocurrents], nominal_dt_s: float,
              active: bool) -> float:
-        """Measure one complete sample and step the bank; return the power to command (W).
+        """Measure one complete sample and step the loop; return the power to command (W).
 
         ``nominal_dt_s`` is the sample period until two stamps give it.
         """
@@ -128,28 +128,29 @@ class SectionLoop:
         self.loop_period_s = dt
         currents = self._currents(readings)
         lasers = [msg.laser_on for msg in readings.values()]
-        bank = self.bank
+        section = self.section
         if currents is not None and not any(lasers):
             self.dark_count += 1
-            self._dark += (currents - self._dark) / self.dark_count
+            count, dark = self.dark_count, self._dark
+            self._dark = [d + (c - d) / count for c, d in zip(currents, dark)]
         elif currents is not None and all(lasers):
-            pr, amplitude = self._measurement(currents, self._dark)
-            bank.active[:] = active
-            bank.update(pr, amplitude, dt)
-            self.measured_pr = float(pr[0])
-            self.amplitude = float(amplitude[0])
-        return float(bank.power[0])
+            pr, amplitude = scalar_reading(self.wiring.wiring, currents, self._dark)
+            section.active = active
+            section.update(pr, amplitude, dt)
+            self.measured_pr = pr
+            self.amplitude = amplitude
+        return section.power
 
     def _restart_stream(self) -> None:
         self._pending.clear()
         self._last_sample = None
         self._last_stamp_s = None
-        self._dark[:] = 0.0
+        self._dark = [0.0] * len(self._dark)
         self.dark_count = 0
 
-    def _currents(self, readings: dict[str, Photocurrents]) -> Optional[np.ndarray]:
-        """Assemble the local current array from the groups' readings (None if malformed)."""
-        currents = np.empty(len(self.wiring.detector_ids))
+    def _currents(self, readings: dict[str, Photocurrents]) -> Optional[list[float]]:
+        """Assemble the local currents from the groups' readings (None if malformed)."""
+        currents = [0.0] * len(self.wiring.detector_ids)
         for group, msg in readings.items():
             cached = self._positions.get(group)
             if cached is None or cached[0] != msg.detector_ids:
@@ -162,12 +163,12 @@ class SectionLoop:
                         f'{len(msg.currents_a)} currents for {len(msg.detector_ids)} ids; '
                         'holding', throttle_duration_sec=5.0)
                     return None
-                cached = (list(msg.detector_ids),
-                          np.array([local for local, _ in pairs], dtype=np.int64),
-                          np.array([index[d] for _, d in pairs], dtype=np.int64))
+                cached = (list(msg.detector_ids), [(local, index[d]) for local, d in pairs])
                 self._positions[group] = cached
-            currents[cached[1]] = np.asarray(msg.currents_a, dtype=float)[cached[2]]
-        if not np.all(np.isfinite(currents)):
+            values = msg.currents_a
+            for local, position in cached[1]:
+                currents[local] = float(values[position])
+        if not all(math.isfinite(c) for c in currents):
             self._logger.error('non-finite photocurrents; holding', throttle_duration_sec=5.0)
             return None
         return currents

@@ -16,7 +16,7 @@ from photonic_mesh.mesh import TOPOLOGIES
 from photonic_ros.params import descriptor
 from rcl_interfaces.msg import ParameterDescriptor
 
-# Parameters whose change rebuilds the control bank (ControllerConfig fields).
+# Parameters whose change rebuilds the control loop (ControllerConfig fields).
 CONTROL_PARAMETERS = ('law', 'integral_gain', 'sine_gain', 'locked_sine_gain', 'tolerance',
                       'lock_samples', 'lock_average', 'power_per_2pi_w', 'p_max_w',
                       'heater_time_constant_s', 'command_latency_samples')

@@ -3,8 +3,8 @@ r"""Lifecycle node closing the feedback loop of one actuator-coupler-sensor sect
 One node per section, named after the section (``mzi_c0_r0_phi``) in the
 namespace ``/mesh``, so its private names ``~/heater_command``, ``~/state``,
 ``~/config`` and ``~/set_target`` are the ones ``photonic_ros.names`` gives.
-The loop math is the core's: ``SectionBank(config, 1)`` and ``Measurement``
-on a local wiring of the detectors this section reads; the node only moves
+The loop math is the core's: ``ScalarSection`` and ``scalar_reading`` on
+a local wiring of the detectors this section reads; the node only moves
 numbers between topics and the core (STYLE.md 2).
 
 Lifecycle (STYLE.md 7, DESIGN.md): *unconfigured* nodes neither subscribe
@@ -17,7 +17,7 @@ it), so holding never stalls the chip; *active* nodes close the loop, the
 integrator seeded from the command in force so nothing jumps.
 
 Per sample ``k``: once every needed group's reading of ``k`` is in, the
-``loop.SectionLoop`` measures it and steps the bank, and a ``HeaterCommand``
+``loop.SectionLoop`` measures it and steps the loop, and a ``HeaterCommand``
 with ``V = sqrt(P R_nominal)`` answers sample ``k``.
 """
 
@@ -41,7 +41,7 @@ from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackRet
 from rclpy.parameter import Parameter
 
 from .lifecycle import guard_change_state_service
-from .loop import make_bank, SectionLoop
+from .loop import make_section, SectionLoop
 from .parameters import CONTROL_PARAMETERS, parameter_table, STRUCTURAL_PARAMETERS, \
     validation_error
 from .wiring import local_wiring, receiver_photocurrents
@@ -111,15 +111,15 @@ class SectionController(LifecycleNode):
         if loop is None or not changed:
             return
         if changed & set(CONTROL_PARAMETERS):
-            loop.bank = make_bank(self._values(), loop.bank.power[0], self._active)
+            loop.section = make_section(self._values(), loop.power_w, self._active)
         elif changed & {'target_pr', 'slope'}:
             target = (self.get_parameter('target_pr').value, self.get_parameter('slope').value)
             # The same target again changes nothing (a locked loop stays locked), so the
             # SectionStates of a bag say every target change a replay must make.
             if (loop.target_pr, loop.slope) != target:
-                loop.bank.set_targets([target[0]], [target[1]])
+                loop.section.set_target(*target)
         if 'initial_power_w' in changed and self._commanded_power is None:
-            loop.bank.power[:] = self.get_parameter('initial_power_w').value
+            loop.section.power = float(self.get_parameter('initial_power_w').value)
         self.get_logger().info('parameters set: ' + ', '.join(
             f'{p.name}={p.value!r}' for p in parameters if p.name in changed))
         self._publish_config()
@@ -160,7 +160,7 @@ class SectionController(LifecycleNode):
         held = (self._commanded_power if self._commanded_power is not None
                 else values['initial_power_w'])
         self._active = False
-        self._loop = SectionLoop(wiring, make_bank(values, held, False), self.get_logger())
+        self._loop = SectionLoop(wiring, make_section(values, held, False), self.get_logger())
         self._reset_counters()
         self._check_names()
         self._command_pub = self.create_publisher(HeaterCommand, '~/heater_command',
@@ -244,10 +244,10 @@ class SectionController(LifecycleNode):
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
         """Seed the integrator from the command in force and close the loop."""
         held = self._held_power()
-        # A fresh start of the bank from the held power: the core sums the phase
+        # A fresh start of the loop from the held power: the core sums the phase
         # steps of inactive sections into its unreachable-target sweep, which
         # must not carry over into the closed loop. Lock counting restarts.
-        self._loop.bank = make_bank(self._values(), held, True)
+        self._loop.section = make_section(self._values(), held, True)
         self._active = True
         self.get_logger().info(f'activated (from {state.label}): loop closed from {held:.6g} W')
         return TransitionCallbackReturn.SUCCESS
@@ -256,7 +256,7 @@ class SectionController(LifecycleNode):
         """Open the loop and hold the command in force."""
         self._active = False
         if self._loop is not None:
-            self._loop.bank.active[:] = False
+            self._loop.section.active = False
         self.get_logger().info(
             f'deactivated (from {state.label}): holding {self._held_power():.6g} W')
         return TransitionCallbackReturn.SUCCESS
@@ -418,7 +418,7 @@ class SectionController(LifecycleNode):
         elif not (math.isfinite(power) and 0.0 <= power <= p_max):
             response.message = f'power_w must lie in [0, p_max_w = {p_max:g}] W, got {power!r}'
         else:
-            self._loop.bank.power[:] = power
+            self._loop.section.power = power
             response.success = True
             self.get_logger().info(f'holding {power:.6g} W (set_power)')
         if not response.success:

@@ -291,14 +291,14 @@ def test_parameters_are_validated_with_a_reason_and_applied(graph_factory):
     assert result.successful
     assert graph.spin(lambda: len(configs) == 2)
     assert configs[-1].law == 'integral'
-    assert node._loop.bank.config.law == 'integral'
+    assert node._loop.section.config.law == 'integral'
 
 
-def test_the_heater_lag_parameters_are_range_checked_and_build_the_bank(graph_factory):
+def test_the_heater_lag_parameters_are_range_checked_and_build_the_loop(graph_factory):
     graph = graph_factory(targets={'gen_r0_psi': (0.3, 1)}, activate=False,
                           command_latency_samples=2, heater_time_constant_s=1e-4)
     node = graph.controllers['gen_r0_psi']
-    config = node._loop.bank.config
+    config = node._loop.section.config
     assert (config.command_latency_samples, config.heater_time_constant_s) == (2, 1e-4)
     assert node.describe_parameter('command_latency_samples').integer_range[0].from_value == 0
     assert node.describe_parameter('heater_time_constant_s').floating_point_range[0] \
@@ -306,9 +306,9 @@ def test_the_heater_lag_parameters_are_range_checked_and_build_the_bank(graph_fa
     for name, value in (('command_latency_samples', -1), ('heater_time_constant_s', -1e-3)):
         [result] = node.set_parameters([Parameter(name, value=value)])
         assert not result.successful and name in result.reason
-    # A change rebuilds the bank with it, as for the other control parameters.
+    # A change rebuilds the loop with it, as for the other control parameters.
     [result] = node.set_parameters([Parameter('command_latency_samples', value=1)])
-    assert result.successful and node._loop.bank.config.command_latency_samples == 1
+    assert result.successful and node._loop.section.config.command_latency_samples == 1
 
 
 @pytest.mark.parametrize('model, locks', [(2, True), (0, False)],
