@@ -1,13 +1,14 @@
-"""Lockstep ticks/s of the real graph started by ``photonic up``, beside the bare rclpy floor.
+"""Lockstep ticks/s of the real graph started by ``photonic up``, beside rclpy floors run alike.
 
 For each N the graph (chip node + one lifecycle controller per section,
-hosted in one process or one process per section) locks a seeded Haar
-unitary with the ideal profile; an observer in this process times samples
-100..100+T on /chip/ground_truth. All runs, and the observer, use the Fast
-DDS discovery server (localhost discovery stops at 32 processes). The floor
-is rclpy_floor.py's K nodes with one reading in and K answers out, in one
-process with the EventsExecutor and localhost discovery.
-Run: ``python benchmarks/graph_lockstep.py [--sizes 2,4,8,16] [--processes 2,4]``.
+hosted in one process, or one process per section) locks a seeded Haar
+unitary with the ideal profile; an observer in this process times /clock
+(one message per sample) from sample 100 on. In the same run, the floors of
+``rclpy_floor.py``: the graph's own message pattern and the shared-topic
+floor (one reading, one command topic) with no physics and no control. It
+reports the ratios, the start (launch to sample 0), and the graph's CPU
+time per section and sample and memory per section (Linux ``/proc``).
+Run: ``python benchmarks/graph_lockstep.py [--sizes 4,8,16] [--processes 4]``.
 """
 
 from __future__ import annotations
@@ -18,12 +19,16 @@ import shutil
 import subprocess
 import tempfile
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import rclpy
 from rclpy.node import Node
+from rclpy.time import Time
+from rosgraph_msgs.msg import Clock
 
 from photonic_interfaces.msg import GroundTruth
+from photonic_mesh.structure import make_structure
 from photonic_ros import names, qos
 from photonic_cli.processes import free_port
 from photonic_ros.runner import make_executor
@@ -32,59 +37,131 @@ from rclpy_floor import ticks_per_second as floor_ticks_per_second
 from report import write_report
 
 CONFIG = """\
-chip: {{chip: {chip}, n_modes: {n}, seed: 1, noise_profile: ideal, clock_mode: lockstep,
+chip: {{chip: mesh, n_modes: {n}, seed: 1, noise_profile: ideal, clock_mode: lockstep,
        wait_for_observers: 1, startup_timeout_s: 300.0}}
 controllers: {{mode: {mode}, parameters: {{law: sine}}}}
-discovery: server
-discovery_port: {port}
-{program}
+discovery: {discovery}
+program: {{unitary: haar, seed: 1}}
 """
+FIRST_TICK = 100
+DEADLINE_S = 900.0
+_CLOCK_TICKS = os.sysconf('SC_CLK_TCK')
+
+
+@dataclass
+class GraphRun:
+    """What one graph run measured."""
+
+    ticks_per_s: float
+    start_s: float
+    cpu_us_per_section_tick: float
+    rss_mb_per_section: float
 
 
 class Observer(Node):
-    """Times the chip's samples."""
+    """Times the chip's samples by their /clock messages.
 
-    def __init__(self, context) -> None:
+    Its ground-truth subscription is the observer the chip waits for before
+    sample 0; /clock is read transient local so a late match loses nothing.
+    """
+
+    def __init__(self, context, period_ns: int) -> None:
         super().__init__('bench_observer', context=context)
+        self.period_ns = period_ns
         self.times: dict[int, float] = {}
-        self.create_subscription(GroundTruth, names.GROUND_TRUTH, self._on_truth, qos.TELEMETRY)
+        self.create_subscription(Clock, names.CLOCK, self._on_clock, qos.LOCKSTEP_PUB)
+        self.create_subscription(GroundTruth, names.GROUND_TRUTH, lambda _: None,
+                                 qos.TELEMETRY)
 
-    def _on_truth(self, msg: GroundTruth) -> None:
-        self.times.setdefault(int(msg.sample), time.perf_counter())
+    def _on_clock(self, msg: Clock) -> None:
+        sample = round(Time.from_msg(msg.clock).nanoseconds / self.period_ns)
+        self.times.setdefault(sample, time.perf_counter())
 
 
-def graph_ticks_per_second(n: int, mode: str, ticks: int) -> float:
-    """Ticks/s of one graph, from the observer's receive times."""
-    chip = 'paper' if n == 2 and mode == 'paper' else 'mesh'
-    program = '' if chip == 'paper' else 'program: {unitary: haar, seed: 1}'
-    # Every run uses the discovery server on a fixed port, and so does the
-    # observer here: past 30 processes localhost discovery does not scale.
+def _tree(pid: int) -> list[int]:
+    """Return ``pid`` and its descendants (Linux /proc)."""
+    children: dict[int, list[int]] = {}
+    for entry in Path('/proc').iterdir():
+        if entry.name.isdigit():
+            try:
+                ppid = int((entry / 'stat').read_text().rsplit(')', 1)[1].split()[1])
+            except (OSError, IndexError, ValueError):
+                continue
+            children.setdefault(ppid, []).append(int(entry.name))
+    found, todo = [], [pid]
+    while todo:
+        current = todo.pop()
+        found.append(current)
+        todo += children.get(current, [])
+    return found
+
+
+def _cpu_s(pids: list[int]) -> float:
+    """Return the user + system CPU seconds the processes used so far."""
+    total = 0
+    for pid in pids:
+        try:
+            fields = Path(f'/proc/{pid}/stat').read_text().rsplit(')', 1)[1].split()
+            total += int(fields[11]) + int(fields[12])
+        except (OSError, IndexError, ValueError):
+            continue
+    return total / _CLOCK_TICKS
+
+
+def _rss_mb(pids: list[int]) -> float:
+    """Return the processes' resident memory in MB."""
+    total_kb = 0
+    for pid in pids:
+        try:
+            for line in Path(f'/proc/{pid}/status').read_text().splitlines():
+                if line.startswith('VmRSS:'):
+                    total_kb += int(line.split()[1])
+        except (OSError, ValueError):
+            continue
+    return total_kb / 1024
+
+
+def graph_run(n: int, mode: str, ticks: int) -> GraphRun:
+    """Run one graph: its ticks/s, start, CPU per section and tick, memory per section."""
+    sections = len(make_structure('mesh', n, 'clements').all_section_ids)
+    # Past 30 processes localhost discovery does not scale: one process per
+    # section runs on the discovery server, and so does the observer here.
+    discovery = 'server' if mode == 'processes' else 'localhost'
     port = free_port()
-    os.environ['ROS_DISCOVERY_SERVER'] = f'127.0.0.1:{port}'
-    text = CONFIG.format(chip=chip, n=n, mode=mode, program=program, port=port)
+    if discovery == 'server':
+        os.environ['ROS_DISCOVERY_SERVER'] = f'127.0.0.1:{port}'
     workdir = Path(tempfile.mkdtemp(prefix='bench_graph_'))
     config = workdir / 'graph.yaml'
-    config.write_text(text)
+    config.write_text(CONFIG.format(n=n, mode=mode, discovery=discovery)
+                      + (f'discovery_port: {port}\n' if discovery == 'server' else ''))
     context = rclpy.Context()
     rclpy.init(context=context)
-    observer = Observer(context)
+    observer = Observer(context, period_ns=1_000_000)   # the config's 1 kHz
     executor = make_executor('single', context)
     executor.add_node(observer)
-    first, last = 100, 100 + ticks
-    with open(workdir / 'up.log', 'wb') as log:
-        process = subprocess.Popen([shutil.which('photonic') or 'photonic', 'up', str(config),
-                                    '--verbose'],
-                                   stdout=log, stderr=subprocess.STDOUT,
-                                   stdin=subprocess.DEVNULL)
+    first, last = FIRST_TICK, FIRST_TICK + ticks
+    launched = time.perf_counter()
+    process = subprocess.Popen([shutil.which('photonic') or 'photonic', 'up', str(config),
+                                '--log-dir', str(workdir / 'logs')],
+                               stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT,
+                               stdin=subprocess.DEVNULL)
     try:
-        deadline = time.monotonic() + 900
+        deadline = time.monotonic() + DEADLINE_S
+        cpu_start = None
         while last not in observer.times and time.monotonic() < deadline:
             if process.poll() is not None:
-                raise RuntimeError(f'photonic up stopped: see {workdir / "up.log"}')
+                raise RuntimeError(f'photonic up stopped: see {workdir / "logs"}')
             executor.spin_once(timeout_sec=0.05)
-        if last not in observer.times:
-            raise RuntimeError(f'no sample {last} within the deadline')
-        return ticks / (observer.times[last] - observer.times[first])
+            if cpu_start is None and first in observer.times:
+                cpu_start = _cpu_s(_tree(process.pid))
+        if last not in observer.times or 0 not in observer.times:
+            raise RuntimeError(f'no sample {last} within {DEADLINE_S:g} s')
+        pids = _tree(process.pid)
+        cpu = _cpu_s(pids) - (cpu_start or 0.0)
+        return GraphRun(ticks_per_s=ticks / (observer.times[last] - observer.times[first]),
+                        start_s=observer.times[0] - launched,
+                        cpu_us_per_section_tick=cpu / ticks / sections * 1e6,
+                        rss_mb_per_section=_rss_mb(pids) / sections)
     finally:
         process.send_signal(2)
         try:
@@ -101,25 +178,35 @@ def graph_ticks_per_second(n: int, mode: str, ticks: int) -> float:
 def main() -> None:
     """Run the benchmark and write reports/graph_lockstep.md."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument('--sizes', default='2,4,8,16', help='N for the hosted graph')
-    parser.add_argument('--processes', default='2,4,8', help='N for one process per section')
+    parser.add_argument('--sizes', default='4,8,16', help='N for the hosted graph')
+    parser.add_argument('--processes', default='4', help='N for one process per section')
     parser.add_argument('--ticks', type=int, default=300)
     args = parser.parse_args()
-    sizes = [int(s) for s in args.sizes.split(',')]
     separate = {int(s) for s in args.processes.split(',') if s}
-    rows = []
-    for n in sizes:
-        sections = n * (n - 1)
-        hosted = graph_ticks_per_second(n, 'hosted', args.ticks)
-        processes = (f'{graph_ticks_per_second(n, "processes", args.ticks):.0f}'
-                     if n in separate else 'not run')
-        floor = floor_ticks_per_second(sections, args.ticks, 'events')
-        rows.append([n, sections, f'{hosted:.0f}', processes, f'{floor:.0f}'])
+    rows, data = [], []
+    for n in (int(s) for s in args.sizes.split(',')):
+        hosted = graph_run(n, 'hosted', args.ticks)
+        processes = graph_run(n, 'processes', args.ticks) if n in separate else None
+        pattern = floor_ticks_per_second('graph', n, args.ticks)
+        shared = floor_ticks_per_second('shared', n, args.ticks)
+        sections = len(make_structure('mesh', n, 'clements').all_section_ids)
+        rows.append([n, sections, f'{hosted.ticks_per_s:.0f}',
+                     f'{processes.ticks_per_s:.0f}' if processes else 'not run',
+                     f'{pattern:.0f}', f'{shared:.0f}', f'{hosted.ticks_per_s / shared:.2f}',
+                     f'{hosted.start_s:.1f}', f'{hosted.cpu_us_per_section_tick:.0f}',
+                     f'{hosted.rss_mb_per_section:.1f}'])
+        data.append({'n': n, 'sections': sections, 'hosted': vars(hosted),
+                     'processes': vars(processes) if processes else None,
+                     'graph_pattern_floor': pattern, 'shared_floor': shared})
     write_report('graph_lockstep', 'Lockstep ticks/s of the graph (ideal profile, sine law)',
-                 ['N', 'sections', 'hosted', 'one process per section', 'rclpy floor (K nodes)'],
-                 rows, notes=['hosted: chip in one process, every controller in a second one '
-                              '(EventsExecutor); past 30 processes up starts the Fast DDS '
-                              'discovery server.'])
+                 ['N', 'sections', 'hosted', 'one process per section', 'graph-pattern floor',
+                  'shared-topic floor', 'hosted / shared', 'start s', 'CPU us / section tick',
+                  'MB / section'], rows, data=data,
+                 notes=['hosted: the chip in one process, every controller in a second one '
+                        '(EventsExecutor). Floors (rclpy_floor.py): K responder nodes in one '
+                        'process, a stepper in another, no physics or control. Start: launch '
+                        'of photonic up to sample 0. CPU and memory: the whole process tree '
+                        'of photonic up, over the timed ticks.'])
 
 
 if __name__ == '__main__':

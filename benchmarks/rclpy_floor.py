@@ -1,120 +1,245 @@
-"""The bare rclpy lockstep floor: one reading in, K answers out, no physics.
+"""Bare rclpy lockstep floors: the graph's messages with no physics and no control maths.
 
-A ``stepper`` node publishes one Photocurrents message per tick; K responder
-nodes (all in this process, on one executor) each answer with a
-HeaterCommand; the stepper publishes the next tick when all K answered.
-This is what the graph's lockstep costs with no simulation and no control
-math, to set beside the graph's own ticks/s.
-Run: ``python benchmarks/rclpy_floor.py [--nodes 3,12,56,240] [--ticks 300]``.
+A stepper process publishes a tick's readings and publishes the next tick
+once each of K responders answered with a HeaterCommand; the K responders
+are nodes in this process on the EventsExecutor. Patterns:
+
+* ``shared``: one small reading topic, one command topic shared by all
+  (the section id in each message): the floor the graph's goal is set against;
+* ``per_section``: one reading topic, a command topic per responder;
+* ``graph``: the graph's own topics for an N x N mesh: every detector
+  group on its topic, each responder reading the groups its section reads
+  (``local_wiring``), answering on its section's command topic and
+  publishing a SectionState every ``--state-every`` samples.
+
+Run: ``python benchmarks/rclpy_floor.py [--sizes 4,8,16] [--patterns shared,graph]``.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import os
+import subprocess
+import sys
 import time
+from dataclasses import dataclass
+from pathlib import Path
 
 import rclpy
 from rclpy.node import Node
 
-from photonic_interfaces.msg import HeaterCommand, Photocurrents
+from photonic_interfaces.msg import HeaterCommand, Photocurrents, SectionState
+from photonic_mesh.structure import make_structure
 from photonic_ros import qos
 from photonic_ros.runner import make_executor
+from section_controller_node.wiring import local_wiring
 
 from report import write_report
 
-SINGLE_MAX_NODES = 60
+PATTERNS = ('shared', 'per_section', 'graph')
+PREFIX = '/floor'
+DEADLINE_S = 600.0
+
+
+@dataclass(frozen=True)
+class Responder:
+    """One responder: its id, the reading topics it waits for, where it answers."""
+
+    section_id: str
+    readings: tuple[str, ...]
+    command_topic: str
+    state_topic: str | None
+
+
+@dataclass(frozen=True)
+class Pattern:
+    """Reading topics (with their detector ids) and the responders of a floor."""
+
+    readings: dict[str, tuple[str, ...]]
+    responders: tuple[Responder, ...]
+
+
+def make_pattern(name: str, n_modes: int, state_every: int) -> Pattern:
+    """Return the topics of pattern ``name`` for the sections of an N x N Clements mesh."""
+    structure = make_structure('mesh', n_modes, 'clements')
+    sections = structure.all_section_ids
+    if name in ('shared', 'per_section'):
+        reading = f'{PREFIX}/reading'
+        return Pattern({reading: ('d0', 'd1', 'd2')}, tuple(
+            Responder(s, (reading,), f'{PREFIX}/commands' if name == 'shared'
+                      else f'{PREFIX}/{s}/heater_command', None) for s in sections))
+    if name != 'graph':
+        raise ValueError(f'unknown pattern {name!r}: allowed are {", ".join(PATTERNS)}')
+    ids = structure.detector_ids
+    readings = {f'{PREFIX}/{group}/photocurrents': tuple(ids[i] for i in indices)
+                for group, indices in structure.detector_groups().items()}
+    responders = []
+    for section_id in sections:
+        groups = local_wiring('mesh', n_modes, 'clements', section_id).groups
+        responders.append(Responder(
+            section_id, tuple(f'{PREFIX}/{g}/photocurrents' for g in groups),
+            f'{PREFIX}/{section_id}/heater_command',
+            f'{PREFIX}/{section_id}/state' if state_every else None))
+    return Pattern(readings, tuple(responders))
 
 
 class Stepper(Node):
     """Publishes tick k once every responder answered tick k - 1."""
 
-    def __init__(self, n_responders: int, **kwargs) -> None:
-        super().__init__('stepper', **kwargs)
-        self.n = n_responders
+    def __init__(self, pattern: Pattern, **kwargs) -> None:
+        super().__init__('floor_stepper', **kwargs)
+        self.pattern = pattern
         self.sample = 0
-        self.answers: set[int] = set()
-        self.publisher = self.create_publisher(Photocurrents, '/floor/reading', qos.LOCKSTEP)
-        # One command topic per responder, as in the graph: a shared topic's
-        # queue would drop answers of a burst larger than its depth.
-        for index in range(n_responders):
-            self.create_subscription(HeaterCommand, f'/floor/command_{index}',
-                                     self._on_command, qos.LOCKSTEP)
+        self.answers: set[str] = set()
+        self.publishers_ = {topic: self.create_publisher(Photocurrents, topic, qos.LOCKSTEP_PUB)
+                            for topic in pattern.readings}
+        for topic in sorted({r.command_topic for r in pattern.responders}):
+            self.create_subscription(HeaterCommand, topic, self._on_command, qos.LOCKSTEP)
+
+    def connected(self) -> bool:
+        """Return whether every reading has its readers and every command topic a writer."""
+        wanted: dict[str, int] = {}
+        for responder in self.pattern.responders:
+            for topic in responder.readings:
+                wanted[topic] = wanted.get(topic, 0) + 1
+        writers: dict[str, int] = {}
+        for responder in self.pattern.responders:
+            writers[responder.command_topic] = writers.get(responder.command_topic, 0) + 1
+        return (all(self.publishers_[t].get_subscription_count() >= n for t, n in wanted.items())
+                and all(self.count_publishers(t) >= n for t, n in writers.items()))
 
     def publish(self) -> None:
-        msg = Photocurrents(sample=self.sample, laser_on=True, detector_ids=['d0', 'd1', 'd2'],
-                            currents_a=[1e-9, 2e-9, 3e-9])
-        self.publisher.publish(msg)
+        """Publish the current tick's readings."""
+        for topic, ids in self.pattern.readings.items():
+            self.publishers_[topic].publish(Photocurrents(
+                sample=self.sample, laser_on=True, detector_ids=list(ids),
+                currents_a=[1e-7] * len(ids)))
 
     def _on_command(self, msg: HeaterCommand) -> None:
         if msg.sample != self.sample:
             return
-        self.answers.add(int(msg.section_id))
-        if len(self.answers) == self.n:
+        self.answers.add(msg.section_id)
+        if len(self.answers) == len(self.pattern.responders):
             self.answers.clear()
             self.sample += 1
             self.publish()
 
 
-class Responder(Node):
-    """Answers every reading with a command."""
+class FloorResponder(Node):
+    """Answers a tick once every reading it waits for has arrived."""
 
-    def __init__(self, index: int, **kwargs) -> None:
-        super().__init__(f'responder_{index}', **kwargs)
-        self.index = str(index)
-        self.publisher = self.create_publisher(HeaterCommand, f'/floor/command_{index}',
-                                               qos.LOCKSTEP)
-        self.create_subscription(Photocurrents, '/floor/reading', self._on_reading, qos.LOCKSTEP)
+    def __init__(self, responder: Responder, index: int, state_every: int, **kwargs) -> None:
+        super().__init__(f'floor_responder_{index}', **kwargs)
+        self.responder = responder
+        self.state_every = state_every
+        self.pending: dict[int, int] = {}
+        self.publisher = self.create_publisher(HeaterCommand, responder.command_topic,
+                                               qos.LOCKSTEP_PUB)
+        self.state = (self.create_publisher(SectionState, responder.state_topic, qos.LOCKSTEP)
+                      if responder.state_topic else None)
+        for topic in responder.readings:
+            self.create_subscription(Photocurrents, topic, self._on_reading, qos.LOCKSTEP)
 
     def _on_reading(self, msg: Photocurrents) -> None:
-        self.publisher.publish(HeaterCommand(sample=msg.sample, section_id=self.index,
+        sample = int(msg.sample)
+        arrived = self.pending.get(sample, 0) + 1
+        if arrived < len(self.responder.readings):
+            self.pending[sample] = arrived
+            return
+        self.pending.pop(sample, None)
+        self.publisher.publish(HeaterCommand(sample=sample, section_id=self.responder.section_id,
                                              voltage_v=1.0))
+        if self.state is not None and sample % self.state_every == 0:
+            self.state.publish(SectionState(sample=sample,
+                                            section_id=self.responder.section_id))
 
 
-def ticks_per_second(n: int, ticks: int, executor_kind: str) -> float:
-    """Lockstep ticks/s with ``n`` responders in this process."""
+def run_stepper(pattern: Pattern, ticks: int) -> float:
+    """Wait for the responders, step ``ticks`` ticks, return ticks/s (in the stepper process)."""
     context = rclpy.Context()
     rclpy.init(context=context)
     try:
-        stepper = Stepper(n, context=context)
-        nodes = [stepper] + [Responder(i, context=context) for i in range(n)]
-        executor = make_executor(executor_kind, context)
-        for node in nodes:
-            executor.add_node(node)
-        deadline = time.monotonic() + 60
-        while (stepper.publisher.get_subscription_count() < n
-               or any(stepper.count_publishers(f'/floor/command_{i}') < 1 for i in range(n))):
+        stepper = Stepper(pattern, context=context)
+        executor = make_executor('events', context)
+        executor.add_node(stepper)
+        deadline = time.monotonic() + DEADLINE_S
+        while not stepper.connected():
             executor.spin_once(timeout_sec=0.05)
             if time.monotonic() > deadline:
-                raise RuntimeError('discovery did not complete')
+                raise RuntimeError('the responders did not connect')
         stepper.publish()
         start = time.perf_counter()
-        while stepper.sample < ticks and time.monotonic() < deadline + 600:
+        while stepper.sample < ticks and time.monotonic() < deadline:
             executor.spin_once(timeout_sec=0.5)
         elapsed = time.perf_counter() - start
         executor.shutdown()
-        for node in nodes:
-            node.destroy_node()
+        stepper.destroy_node()
         return stepper.sample / elapsed
     finally:
         rclpy.try_shutdown(context=context)
 
 
+def ticks_per_second(pattern_name: str, n_modes: int, ticks: int, state_every: int = 1
+                     ) -> float:
+    """Lockstep ticks/s of one floor: the responders here, the stepper in a child process."""
+    pattern = make_pattern(pattern_name, n_modes, state_every)
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    nodes = []
+    stepper = subprocess.Popen(
+        [sys.executable, str(Path(__file__).resolve()), '--stepper', pattern_name,
+         '--sizes', str(n_modes), '--ticks', str(ticks), '--state-every', str(state_every)],
+        stdout=subprocess.PIPE, text=True, env=os.environ.copy())
+    try:
+        nodes = [FloorResponder(r, i, state_every, context=context)
+                 for i, r in enumerate(pattern.responders)]
+        executor = make_executor('events', context)
+        for node in nodes:
+            executor.add_node(node)
+        deadline = time.monotonic() + DEADLINE_S
+        while stepper.poll() is None and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.1)
+        if stepper.poll() is None:
+            raise RuntimeError(f'the {pattern_name} floor did not finish in {DEADLINE_S:g} s')
+        output = stepper.stdout.read()
+        if stepper.returncode != 0:
+            raise RuntimeError(f'the {pattern_name} floor stepper failed ({stepper.returncode})')
+        executor.shutdown()
+        return float(json.loads(output.strip().splitlines()[-1])['ticks_per_s'])
+    finally:
+        if stepper.poll() is None:
+            stepper.kill()
+        stepper.wait(10)
+        for node in nodes:
+            node.destroy_node()
+        rclpy.try_shutdown(context=context)
+
+
 def main() -> None:
-    """Run the benchmark and write reports/rclpy_floor.md."""
+    """Run the floors and write reports/rclpy_floor.md (or, as --stepper, one stepper)."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument('--nodes', default='3,12,56,240',
-                        help='responder counts; 3, 12, 56, 240 = sections of N = 2, 4, 8, 16')
+    parser.add_argument('--sizes', default='4,8,16', help='mesh sizes N (sections of N x N)')
+    parser.add_argument('--patterns', default=','.join(PATTERNS))
     parser.add_argument('--ticks', type=int, default=300)
+    parser.add_argument('--state-every', type=int, default=1,
+                        help='graph pattern: a state every this many samples (0: none)')
+    parser.add_argument('--stepper', help=argparse.SUPPRESS)
     args = parser.parse_args()
+    if args.stepper:
+        pattern = make_pattern(args.stepper, int(args.sizes), args.state_every)
+        print(json.dumps({'ticks_per_s': run_stepper(pattern, args.ticks)}), flush=True)
+        return
+    patterns = args.patterns.split(',')
     rows = []
-    for n in (int(s) for s in args.nodes.split(',')):
-        single = (f'{ticks_per_second(n, args.ticks // 10, "single"):.1f}'
-                  if n <= SINGLE_MAX_NODES else 'not run (too slow)')
-        rows.append([n, f'{ticks_per_second(n, args.ticks, "events"):.0f}', single])
-    write_report('rclpy_floor', 'Bare rclpy lockstep, K nodes in one process',
-                 ['K nodes', 'EventsExecutor ticks/s', 'SingleThreaded ticks/s'], rows,
-                 notes=[f'The SingleThreadedExecutor runs a tenth of the ticks and only up to '
-                        f'{SINGLE_MAX_NODES} nodes: it manages 2 ticks/s at 56 nodes.'])
+    for n in (int(s) for s in args.sizes.split(',')):
+        sections = len(make_pattern('shared', n, 0).responders)
+        rows.append([n, sections] + [f'{ticks_per_second(p, n, args.ticks, args.state_every):.0f}'
+                                     for p in patterns])
+    write_report('rclpy_floor', 'Bare rclpy lockstep floors (ticks/s)',
+                 ['N', 'sections'] + patterns, rows,
+                 notes=['Responders: K nodes in one process on the EventsExecutor; the stepper '
+                        'in a second process.'])
 
 
 if __name__ == '__main__':

@@ -89,14 +89,14 @@ class Graph:
         self.structure = make_structure(kind, n_modes, topology)
         self.driven = dict(driven or {})
         self.clients: dict[str, Any] = {}  # the probe's service clients, by service name
-        chip = {'startup_timeout_s': 20.0, 'lockstep_timeout_s': 5.0, **chip,
+        chip = {'startup_timeout_s': 20.0, 'lockstep_timeout_s': 5.0, 'truth_every': 1, **chip,
                 'expected_sections': [*targets, *self.driven]}
         self.chip = ChipNode(context=context, parameter_overrides=_parameters(chip))
         self.controllers: dict[str, SectionController] = {}
         for section_id, (target, slope) in targets.items():
             values = {'chip': kind, 'n_modes': n_modes, 'topology': topology,
                       'target_pr': float(target), 'slope': int(slope), 'use_sim_time': True,
-                      'autostart': True, **(common or {})}
+                      'autostart': True, 'state_every': 1, **(common or {})}
             self.controllers[section_id] = SectionController(
                 section_id, context=context, parameter_overrides=_parameters(values))
         self.probe = Node('probe', context=context)

@@ -55,8 +55,9 @@ class MeshMonitor(Node):
         self._wake: Callable[[], None] = lambda: None
         self.states: dict[str, SectionState] = {}
         self._pr_window = pr_window
-        # (sample, measured PR) of the last active states of each section.
-        self._prs: dict[str, deque[tuple[int, float]]] = {
+        # ((target, slope, locked), measured PR) of each section's newest run of
+        # active states that agree on target, slope and lock.
+        self._prs: dict[str, deque[tuple[tuple[float, int, bool], float]]] = {
             s: deque(maxlen=pr_window) for s in structure.all_section_ids}
         self.latest_sample = -1
         self.latest_stamp_ns = 0
@@ -91,20 +92,19 @@ class MeshMonitor(Node):
 
     # Queries -------------------------------------------------------------
     def pr_mean(self, section_id: str) -> float:
-        """Mean measured PR of a section over the last ``pr_window`` samples (NaN if none).
+        """Mean measured PR of a section's last ``pr_window`` active states (NaN if none).
 
-        The window ends at the section's newest active state, so states from
-        before a gap never count: a monitor that lags more than 50 samples
-        behind can lose states (``qos.TELEMETRY``'s depth), and the ones left
-        from before the gap can be from before the lock its newest state reports.
+        Only states that agree with the newest on target, slope and lock
+        count, and none from before the loop last held: states come every
+        ``state_every`` samples and on each change, and a lagging monitor can
+        lose some (``qos.TELEMETRY``'s depth), so their samples say nothing of
+        where a lock began; the lock flag does.
         """
         with self._lock:
             entries = list(self._prs[section_id])
         if not entries:
             return float('nan')
-        newest = entries[-1][0]
-        return float(np.mean([pr for sample, pr in entries
-                              if sample > newest - self._pr_window]))
+        return float(np.mean([pr for _, pr in entries]))
 
     def dark(self) -> tuple[np.ndarray, np.ndarray]:
         """Mean dark currents of the output detectors and the receivers' diodes."""
@@ -146,9 +146,12 @@ class MeshMonitor(Node):
     def _on_state(self, section_id: str, message: SectionState) -> None:
         with self._lock:
             self.states[section_id] = message
+            prs = self._prs[section_id]
+            key = (float(message.target_pr), int(message.slope), bool(message.locked))
+            if not message.active or (prs and prs[-1][0] != key):
+                prs.clear()
             if message.active and not np.isnan(message.measured_pr):
-                self._prs[section_id].append((int(message.sample),
-                                              float(message.measured_pr)))
+                prs.append((key, float(message.measured_pr)))
         self._check_waiters()
 
     def _on_photocurrents(self, message: Photocurrents) -> None:

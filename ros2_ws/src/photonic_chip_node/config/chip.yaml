@@ -18,3 +18,4 @@
     startup_timeout_s: 30.0   # wall time to wait for every expected section before sample 0
     expected_sections: ['*']  # '*' = every section; or ids such as mzi_c0_r0_phi
     max_samples: 0            # stop after this many samples; 0 runs forever
+    truth_every: 10           # /chip/ground_truth every n samples and the last (1: every one)

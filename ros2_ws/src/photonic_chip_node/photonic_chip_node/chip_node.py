@@ -10,7 +10,8 @@ Topics (``<group>`` is a detector group of ``ChipStructure.detector_groups``:
 ``gen_r0`` and ``inputs`` for the input stage, ``mzi_c<col>_r<row>`` per MZI):
 
 * out: ``/chip/<group>/photocurrents`` (Photocurrents), ``/chip/receivers``
-  (ReceiverReadings), ``/chip/ground_truth`` (GroundTruth, evaluation only),
+  (ReceiverReadings), ``/chip/ground_truth`` (GroundTruth, evaluation only,
+  every ``truth_every`` samples and the last),
   ``/clock`` (lockstep only) and ``/diagnostics`` (about once a wall second);
 * in: ``/mesh/<section_id>/heater_command`` (HeaterCommand) for every heater
   that has a section loop.
@@ -106,6 +107,8 @@ class ChipNode(Node):
         self._dark_samples = int(value('dark_samples'))
         self._max_samples = int(value('max_samples'))
         self._wait_for_observers = int(value('wait_for_observers'))
+        self._truth_every = int(value('truth_every'))
+        self._truth_sample = -1
         self._heater_index = {h: i for i, h in enumerate(structure.heater_ids)}
         self._section_heater = {s: self._heater_index[s] for s in structure.all_section_ids
                                 if s in self._heater_index}
@@ -206,6 +209,8 @@ class ChipNode(Node):
                         self._timeout_timer.reset()
             elif parameter.name == 'startup_timeout_s':
                 self._startup_timeout_s = float(parameter.value)
+            elif parameter.name == 'truth_every':
+                self._truth_every = int(parameter.value)
             elif parameter.name == 'laser_power_w':
                 self._set_laser_power(float(parameter.value))
             elif parameter.name == 'expected_sections':
@@ -286,9 +291,10 @@ class ChipNode(Node):
         for group, publisher in self._group_publishers.items():
             publisher.publish(messages.group(group, currents, sample, laser_on, stamp))
         self._receiver_publisher.publish(messages.receivers(currents, sample, laser_on, stamp))
-        self._truth_publisher.publish(truth_message(self._chip, sample, stamp))
         self._book.published(sample)
         self.samples_stepped += 1
+        if sample % self._truth_every == 0 or self._reached_max():
+            self._publish_truth(stamp)
         if self._reached_max():
             self._finished = True
             if self._timeout_timer is not None:
@@ -310,12 +316,21 @@ class ChipNode(Node):
                 if timer is not None:
                     timer.cancel()
             self.get_logger().info(f'stopping: the last sample published is {book.sample}')
+            self._unless_shut_down(self._publish_truth)
         if (self._recorded_subscription is None or book.sample < 0
                 or self._recorded_subscription.get_publisher_count() == 0
                 or book.recorder_holds(book.sample)):
             return None
         return (f'the recorder holds every lockstep topic up to sample '
                 f'{book.recorded_sample()}, not yet to the last sample {book.sample}')
+
+    def _publish_truth(self, stamp: Time | None = None) -> None:
+        """Publish the ground truth of the last sample published, once."""
+        sample = self._book.sample
+        if sample >= 0 and sample != self._truth_sample:
+            self._truth_sample = sample
+            self._truth_publisher.publish(truth_message(
+                self._chip, sample, stamp if stamp is not None else self._stamp(sample)))
 
     def _on_recorded(self, message: ClockMessage) -> None:
         self._book.recorded(RclpyTime.from_msg(message.clock).nanoseconds)

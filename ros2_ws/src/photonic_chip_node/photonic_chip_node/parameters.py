@@ -71,6 +71,9 @@ RUNTIME_PARAMETERS: dict[str, tuple[Any, str, bool, Any, Any]] = {
                         'says a recorder holds every lockstep topic up to sample k - window, '
                         'so a recorder that must lose nothing sets the pace (0: off)', True,
                         (0, 1_000_000), None),
+    'truth_every': (10, 'publish /chip/ground_truth (evaluation only) every this many samples, '
+                    'and for the last sample when stepping stops (1: every sample)', False,
+                    (1, 1_000_000), None),
     'initial_voltage_v': (0.0, 'voltage (V) on every heater before its first command', True,
                           None, (0.0, 1000.0)),
     'laser_power_w': (0.0, 'light into the chip (W), from the next sample; 0 keeps the noise '

@@ -143,6 +143,7 @@ class Graph:
         return node
 
     def chip(self, **parameters):
+        parameters = {'truth_every': 1, **parameters}   # the tests read every sample's truth
         overrides = [Parameter(name, value=value) for name, value in parameters.items()]
         return self.add(ChipNode(context=self.context, parameter_overrides=overrides))
 
@@ -301,6 +302,17 @@ def test_other_readers_of_the_detector_groups_do_not_stand_in_for_a_sections(
     controller.read_chip()
     assert graph.until(lambda: chip.samples_stepped == 5)
     assert chip.lockstep_timeouts == 0
+
+
+def test_the_ground_truth_comes_every_truth_every_samples_and_for_the_last(graph):
+    structure = make_structure('paper')
+    observer = graph.add(Observer(graph.context, structure))
+    graph.add(FakeController(graph.context, structure, PAPER_VOLTAGES))
+    chip = graph.chip(chip='paper', lockstep_timeout_s=10.0, startup_timeout_s=10.0,
+                      max_samples=10, truth_every=4, wait_for_observers=1)
+    assert graph.until(lambda: observer.has_sample(9) and len(observer.truth) == 4)
+    assert [m.sample for m in observer.truth] == [0, 4, 8, 9]
+    assert chip.samples_stepped == 10
 
 
 def test_a_commander_the_graph_does_not_show_yet_is_waited_for(graph, monkeypatch):

@@ -17,6 +17,7 @@ controllers:
   parameters:
     law: sine
     lock_average: 10
+    state_every: 1   # three sections: a state per sample costs nothing (Fig. 6 from the bag)
   sections:
     gen_r0_psi: {target_pr: 0.5, slope: 1}
     mzi_c0_r0_phi: {target_pr: 0.2061, slope: 1}

@@ -17,6 +17,7 @@ controllers:
   parameters:
     law: sine
     lock_average: 10
+    state_every: 1   # three sections: a state per sample costs nothing (Fig. 6 from the bag)
 orchestrator:
   target: paper_gate
   inputs: paper

@@ -185,8 +185,6 @@ class GraphConfig:
         params.update(self.sections[section_id])
         params['section_id'] = section_id
         params['autostart'] = True
-        if self.lockstep:
-            params['use_sim_time'] = True
         return params
 
     def chip_parameters(self) -> dict[str, Any]:

@@ -21,7 +21,7 @@ def test_paper_gate_config_gives_every_node_its_parameters():
     phi = params['/mesh/mzi_c0_r0_phi']['ros__parameters']
     assert phi['target_pr'] == pytest.approx(0.2061) and phi['slope'] == 1
     assert phi['section_id'] == 'mzi_c0_r0_phi' and phi['chip'] == 'paper'
-    assert phi['use_sim_time'] is True and phi['autostart'] is True
+    assert 'use_sim_time' not in phi and phi['autostart'] is True   # stamps from the samples
     assert phi['lock_average'] == 10
     assert not config.use_discovery_server()
     # The file round-trips through YAML as ROS reads it.

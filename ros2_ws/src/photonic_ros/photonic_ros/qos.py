@@ -3,9 +3,9 @@
 Lockstep data (photocurrents, receiver readings, heater commands, /clock) is
 reliable so no sample is lost; its depth (1000 samples, about a second at
 1 kHz) keeps a sample that a busy reader (the recorder) needs sent again
-available for that long. Section states, one per sample, are published
-with the same depth: with telemetry's 50, a 16x16 bag lost 1 to 5 states
-each of 72 sections mid-run while every lockstep topic was whole. State
+available for that long. Section states (every ``state_every`` samples
+and on each change) are published with the same depth: with telemetry's 50,
+a 16x16 bag lost states mid-run while every lockstep topic was whole. State
 that late joiners need (section configs) is reliable and transient local.
 Telemetry (ground truth, diagnostics) is reliable with a short queue, and
 the nodes read states with it too, so a slow viewer only delays itself.

@@ -44,8 +44,9 @@
     initial_power_w: 0.0
     # dt until two sample stamps give it (s).
     nominal_dt_s: 0.001
-    # SectionState every n samples (1: every sample).
-    state_every: 1
+    # SectionState every n samples and on every change of lifecycle, target,
+    # lock, saturation or held power (1: every sample).
+    state_every: 10
     # Configure and activate right after start (no lifecycle manager needed).
     autostart: false
 

@@ -88,8 +88,10 @@ def parameter_table(section_id: str) -> list[tuple[str, Any, ParameterDescriptor
         ('nominal_dt_s', 1e-3, descriptor(
             'Sample period assumed until two sample stamps give it, in s.',
             float_range=(0.0, 3600.0), constraints='> 0')),
-        ('state_every', 1, descriptor(
-            'Publish SectionState every n answered samples.', int_range=(1, 1_000_000))),
+        ('state_every', 10, descriptor(
+            'Publish SectionState every n answered samples, and at once on any change of '
+            'lifecycle state, target, slope, lock, saturation or held power (1: every '
+            'sample).', int_range=(1, 1_000_000))),
         ('wait_for_observers', 0, descriptor(
             'When configuring, read the chip only once ~/state has this many subscribers '
             '(the orchestrator and its recorder: a lockstep chip starts when every section '

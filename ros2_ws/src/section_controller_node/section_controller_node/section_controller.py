@@ -74,10 +74,12 @@ class SectionController(LifecycleNode):
         # The heater power this node last commanded (None: never): survives cleanup,
         # since the chip keeps applying it.
         self._commanded_power: Optional[float] = None
+        self._sample_stamp: Optional[Time] = None
         self._active = False
         self._entities: list[tuple[Callable[[Any], Any], Any]] = []
         self._loop: Optional[SectionLoop] = None
         self._reset_counters()
+        self._cache_per_sample_parameters()
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.add_post_set_parameters_callback(self._on_parameters_set)
         self.get_logger().info(f'section controller for {self.section_id} created (unconfigured)')
@@ -104,9 +106,15 @@ class SectionController(LifecycleNode):
         reason = validation_error(values)
         return SetParametersResult(successful=reason is None, reason=reason or '')
 
+    def _cache_per_sample_parameters(self) -> None:
+        # Read every sample: get_parameter's cost is a tenth of a callback's.
+        self._per_sample = tuple(self.get_parameter(name).value for name in
+                                 ('nominal_dt_s', 'heater_resistance_ohm', 'state_every'))
+
     def _on_parameters_set(self, parameters: list[Parameter]) -> None:
         """Apply accepted parameters to a configured loop and republish its config."""
         changed = {p.name for p in parameters} & set(self._parameter_names)
+        self._cache_per_sample_parameters()
         loop = self._loop
         if loop is None or not changed:
             return
@@ -165,7 +173,8 @@ class SectionController(LifecycleNode):
         self._check_names()
         self._command_pub = self.create_publisher(HeaterCommand, '~/heater_command',
                                                   qos.LOCKSTEP_PUB)
-        # One state per sample, kept as long as a command for a reader's repair. Volatile:
+        self._command = HeaterCommand(section_id=self.section_id, heater_id=wiring.heater_id)
+        # States kept as long as a command for a reader's repair. Volatile:
         # offered transient local, the 255 states of a 16x16 mesh slowed the whole graph
         # by a third (README, 16x16 runs); wait_for_observers covers the start instead.
         self._state_pub = self.create_publisher(SectionState, '~/state', qos.LOCKSTEP)
@@ -289,6 +298,8 @@ class SectionController(LifecycleNode):
 
     def _reset_counters(self) -> None:
         self._samples_answered = 0
+        self._state_key: tuple[Any, ...] = ()
+        self._state_at = 0
         self._answered_at_last_diagnostics = 0
         self._diagnostics_wall_s = time.monotonic()
 
@@ -326,18 +337,25 @@ class SectionController(LifecycleNode):
 
     def _answer(self, sample: int, readings: dict[str, Photocurrents]) -> None:
         """Update the loop with one complete sample and publish its heater command."""
-        power = self._loop.step(sample, readings, float(self.get_parameter('nominal_dt_s').value),
-                                self._active)
+        nominal_dt_s, resistance_ohm, state_every = self._per_sample
+        power = self._loop.step(sample, readings, nominal_dt_s, self._active)
         stamp = next(iter(readings.values())).header.stamp
-        voltage = math.sqrt(max(power, 0.0) * self.get_parameter('heater_resistance_ohm').value)
-        command = HeaterCommand(sample=sample, section_id=self.section_id,
-                                heater_id=self._loop.wiring.heater_id, voltage_v=voltage,
-                                power_w=power, active=self._active)
+        voltage = math.sqrt(max(power, 0.0) * resistance_ohm)
+        command = self._command   # refilled: publish copies it
+        command.sample, command.voltage_v, command.power_w = sample, voltage, power
+        command.active = self._active
         command.header.stamp = stamp
+        self._sample_stamp = stamp
         self._publish(self._command_pub, command)
         self._commanded_power = power
         self._samples_answered += 1
-        if self._samples_answered % self.get_parameter('state_every').value == 0:
+        # A state on every change, so a bag holds each target change and lock at its
+        # sample (replay needs them); in between, one per state_every samples.
+        loop = self._loop
+        key = (self._state_machine.current_state[0], self._active, loop.target_pr, loop.slope,
+               loop.locked, loop.settled, None if self._active else power)
+        if key != self._state_key or self._samples_answered - self._state_at >= state_every:
+            self._state_key, self._state_at = key, self._samples_answered
             self._publish_state(sample, stamp, power, voltage)
 
     # --- outputs ----------------------------------------------------------------------
@@ -387,7 +405,9 @@ class SectionController(LifecycleNode):
             total_detectors=list(wiring.total_detectors),
             amplitude_detectors=list(wiring.amplitude_detectors),
             input_topics=list(wiring.input_topics))
-        msg.header.stamp = self.get_clock().now().to_msg()
+        # The time of the samples it answers (no /clock: a subscription per node
+        # cost an 8x8 graph 15 % of its speed); before the first, the node's clock.
+        msg.header.stamp = self._sample_stamp or self.get_clock().now().to_msg()
         return msg
 
     def _publish_config(self) -> None:

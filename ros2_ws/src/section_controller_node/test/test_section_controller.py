@@ -129,6 +129,7 @@ class Graph:
         self.executor = make_executor('events', context)
         rng = np.random.default_rng(seed)
         self.controllers = {}
+        overrides = {'state_every': 1, **overrides}   # the tests read every sample's state
         for section_id, (target, slope) in targets.items():
             parameters = [Parameter('chip', value='paper'),
                           Parameter('target_pr', value=target), Parameter('slope', value=slope),
@@ -394,9 +395,41 @@ def test_inactive_section_that_never_commanded_holds_its_initial_power(graph_fac
     expected = np.sqrt(graph.controllers['gen_r0_psi'].get_parameter('initial_power_w').value
                        * 500.0)
     assert all(c.voltage_v == pytest.approx(expected) and not c.active for c in commands)
-    # State every second sample: the 6th answered one is sample 5.
-    assert graph.spin(lambda: graph.states.get('gen_r0_psi', SectionState()).sample == 5)
-    assert graph.states['gen_r0_psi'].samples_answered == 6
+    # Nothing changes while it holds: a state every second sample from the first (0, 2, 4).
+    assert graph.spin(lambda: graph.states.get('gen_r0_psi', SectionState()).sample == 4)
+    assert graph.states['gen_r0_psi'].samples_answered == 5
+
+
+def test_a_state_comes_at_the_sample_of_every_change_between_the_decimated_ones(
+        graph_factory):
+    graph = graph_factory(targets={'gen_r0_psi': (0.3, 1)}, state_every=1000)
+    node = graph.controllers['gen_r0_psi']
+    sent = []
+
+    class StatePublisher:
+        """Keeps what the node publishes on ~/state."""
+
+        def publish(self, msg):
+            """Keep one state."""
+            sent.append(msg)
+
+    node._state_pub = StatePublisher()
+    for _ in range(400):
+        sample = graph.chip.sample + 1
+        graph.chip.step()
+        if node._loop.locked:
+            break
+    assert sent[-1].locked and sent[-1].sample == sample   # the lock, at its sample
+    assert [s.sample for s in sent[:-1]] == [0]            # before it: the first answer
+    before = len(sent)
+    for _ in range(5):
+        graph.chip.step()
+    assert len(sent) == before                             # nothing changed: no state
+    assert node.set_parameters([Parameter('target_pr', value=0.6)])[0].successful
+    graph.chip.step()
+    assert len(sent) == before + 1
+    assert (sent[-1].sample, sent[-1].target_pr, sent[-1].locked) == (graph.chip.sample, 0.6,
+                                                                      False)
 
 
 def test_set_power_holds_an_open_loop_and_is_refused_while_closed(graph_factory):
@@ -462,7 +495,8 @@ def test_dark_current_is_averaged_and_subtracted_and_groups_are_buffered(
         ros_context, spin_until):
     executor = make_executor('events', ros_context)
     node = SectionController('mzi_c0_r0_phi', context=ros_context,
-                             parameter_overrides=[Parameter('chip', value='paper')])
+                             parameter_overrides=[Parameter('chip', value='paper'),
+                                                  Parameter('state_every', value=1)])
     chip = rclpy.create_node('fake_chip', context=ros_context)
     try:
         for each in (node, chip):
