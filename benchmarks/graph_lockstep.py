@@ -121,7 +121,7 @@ def _rss_mb(pids: list[int]) -> float:
     return total_kb / 1024
 
 
-def graph_run(n: int, mode: str, ticks: int) -> GraphRun:
+def graph_run(n: int, mode: str, ticks: int, first: int = FIRST_TICK) -> GraphRun:
     """Run one graph: its ticks/s, start, CPU per section and tick, memory per section."""
     sections = len(make_structure('mesh', n, 'clements').all_section_ids)
     # Past 30 processes localhost discovery does not scale: one process per
@@ -139,7 +139,7 @@ def graph_run(n: int, mode: str, ticks: int) -> GraphRun:
     observer = Observer(context, period_ns=1_000_000)   # the config's 1 kHz
     executor = make_executor('single', context)
     executor.add_node(observer)
-    first, last = FIRST_TICK, FIRST_TICK + ticks
+    last = first + ticks
     launched = time.perf_counter()
     process = subprocess.Popen([shutil.which('photonic') or 'photonic', 'up', str(config),
                                 '--log-dir', str(workdir / 'logs')],

@@ -73,7 +73,7 @@ def make_pattern(name: str, n_modes: int, state_every: int) -> Pattern:
         raise ValueError(f'unknown pattern {name!r}: allowed are {", ".join(PATTERNS)}')
     ids = structure.detector_ids
     readings = {f'{PREFIX}/{group}/photocurrents': tuple(ids[i] for i in indices)
-                for group, indices in structure.detector_groups().items()}
+                for group, indices in structure.reading_groups().items()}
     responders = []
     for section_id in sections:
         groups = local_wiring('mesh', n_modes, 'clements', section_id).groups

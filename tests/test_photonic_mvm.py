@@ -210,7 +210,9 @@ def test_an_interrupted_photonic_mvm_exits_130_and_its_bag_is_closed(tmp_path):
                                    stdin=subprocess.DEVNULL)
     try:
         deadline = time.monotonic() + 120
-        while 'programming:' not in log.read_text():
+        # A feedback line ('programming: 1/3 sections locked ...'): the chip is stepping
+        # ('programming: sending the goal' can come before its sample 0).
+        while not re.search(r'programming: \d+/\d+', log.read_text()):
             assert process.poll() is None, log.read_text()[-3000:]
             assert time.monotonic() < deadline, 'no programming feedback within 120 s'
             try:

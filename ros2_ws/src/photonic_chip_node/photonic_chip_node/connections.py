@@ -12,7 +12,7 @@ from __future__ import annotations
 from collections import Counter
 from typing import Any, Iterable, Mapping
 
-from photonic_mesh.structure import ChipStructure, detector_group
+from photonic_mesh.structure import ChipStructure
 from photonic_ros import names
 
 # A DDS participant (process): the GUID prefix of an endpoint's GID.
@@ -25,13 +25,9 @@ def participant(endpoint: Any) -> Participant:
 
 
 def section_groups(structure: ChipStructure) -> dict[str, tuple[str, ...]]:
-    """Detector groups each section reads: those of its sensor, total and amplitude detectors."""
-    ids = structure.detector_ids
-    groups = {}
-    for wiring in structure.all_sections:
-        indices = (wiring.sensor, *wiring.total, *wiring.amplitude_detectors)
-        groups[wiring.section_id] = tuple(sorted({detector_group(ids[i]) for i in indices}))
-    return groups
+    """Detector groups each section reads (``ChipStructure.section_groups``)."""
+    return {wiring.section_id: tuple(sorted(structure.section_groups(wiring)))
+            for wiring in structure.all_sections}
 
 
 class Connections:

@@ -23,14 +23,14 @@ class SampleMessages:
 
     def __init__(self, structure: ChipStructure) -> None:
         ids = structure.detector_ids
-        detector_groups = structure.detector_groups()
-        # One message per group, refilled every sample (publish copies it).
+        # One message per group, refilled every sample (publish copies it); a
+        # group also carries the detectors its sections read from upstream.
         self._groups = {
             group: (np.array(indices, dtype=np.int64),
                     Photocurrents(detector_ids=[ids[i] for i in indices]))
-            for group, indices in detector_groups.items() if group != 'receivers'}
+            for group, indices in structure.reading_groups().items() if group != 'receivers'}
         receivers: dict[str, dict[str, int]] = {}
-        for index in detector_groups.get('receivers', ()):
+        for index in structure.detector_groups().get('receivers', ()):
             receiver_id, diode = ids[index].rsplit('_', 1)
             receivers.setdefault(receiver_id, {})[diode] = index
         self._receiver_ids = list(receivers)

@@ -208,8 +208,10 @@ def test_lockstep_paper_chip_steps_only_when_every_section_answered(graph):
 
     # /clock advances by 1 / sample_rate_hz and stamps every sample's readings.
     assert [_stamp_ns(m.clock) for m in observer.clock] == [k * 10 ** 6 for k in range(8)]
+    # The MZI's group carries the A detectors too: its phi section reads them.
     for group, ids in (('gen_r0', ['gen_r0_a1', 'gen_r0_a2']),
-                       ('mzi_c0_r0', ['mzi_c0_r0_b2', 'mzi_c0_r0_c1', 'mzi_c0_r0_c2'])):
+                       ('mzi_c0_r0', ['mzi_c0_r0_b2', 'mzi_c0_r0_c1', 'mzi_c0_r0_c2',
+                                      'gen_r0_a1', 'gen_r0_a2'])):
         messages = observer.readings[group]
         assert [m.sample for m in messages] == list(range(8))
         assert all(list(m.detector_ids) == ids and len(m.currents_a) == len(ids)

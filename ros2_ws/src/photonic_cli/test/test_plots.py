@@ -57,7 +57,8 @@ def test_the_golden_bag_gives_the_lock_figure(tmp_path):
     traces = read_traces(GOLDEN)
     assert set(traces) == {'gen_r0_psi', 'mzi_c0_r0_phi', 'mzi_c0_r0_theta'}
     gen = traces['gen_r0_psi']
-    assert gen.sample.size == 1677 and np.all(np.diff(gen.sample) > 0)
+    # The paper configs keep a state per sample (state_every: 1).
+    assert np.array_equal(gen.sample, np.arange(gen.sample.size)) and gen.sample.size > 1000
     # The MZI's loops hold during the products: no closed-loop error is drawn there.
     mzi = traces['mzi_c0_r0_theta']
     assert mzi.active.any() and not mzi.active.all()

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 from builtin_interfaces.msg import Time
 from photonic_interfaces.msg import Photocurrents, ReceiverReadings
-from photonic_mesh.structure import detector_group, make_structure, SectionWiring
+from photonic_mesh.structure import make_structure, SectionWiring
 from photonic_ros import names
 from photonic_ros.receivers import RECEIVER_FIELDS
 
@@ -60,23 +60,18 @@ def local_wiring(chip: str, n_modes: int, topology: str, section_id: str) -> Loc
     """Find ``section_id`` on the chip and map its detectors to (group, detector id).
 
     A phi section reads its own MZI's B2, C1 and C2 and the two upstream
-    detectors that measure its inputs; a theta section its own MZI's group;
+    detectors that measure its inputs, all from its MZI's group (which carries
+    them: ``ChipStructure.section_groups``); a theta section its own MZI's group;
     the psi loop the paper's A1/A2 (group ``gen_r0``). Raises ``ValueError``
     naming the valid ids for an unknown section.
     """
     structure = make_structure(chip, n_modes, topology)
     section = structure.section(section_id)
     global_ids = structure.detector_ids
-    needed = [section.sensor, *section.total, *section.amplitude_detectors]
-    order: list[int] = []
-    for index in needed:
-        if index not in order:
-            order.append(index)
+    order = list(dict.fromkeys([section.sensor, *section.total, *section.amplitude_detectors]))
     local = {index: position for position, index in enumerate(order)}
-    groups: dict[str, list[tuple[int, str]]] = {}
-    for index in order:
-        groups.setdefault(detector_group(global_ids[index]), []).append(
-            (local[index], global_ids[index]))
+    groups = {group: tuple((local[i], global_ids[i]) for i in indices)
+              for group, indices in structure.section_groups(section).items()}
     wiring = SectionWiring(section.section_id, section.kind, 0, local[section.sensor],
                            (local[section.total[0]], local[section.total[1]]),
                            tuple(local[i] for i in section.amplitude_detectors))
@@ -88,7 +83,7 @@ def local_wiring(chip: str, n_modes: int, topology: str, section_id: str) -> Loc
         total_detectors=tuple(global_ids[i] for i in section.total),
         amplitude_detectors=tuple(global_ids[i] for i in section.amplitude_detectors),
         detector_ids=tuple(global_ids[i] for i in order),
-        groups={group: tuple(pairs) for group, pairs in groups.items()},
+        groups=groups,
         wiring=wiring,
     )
 

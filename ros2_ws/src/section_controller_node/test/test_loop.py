@@ -10,7 +10,7 @@ from photonic_mesh.scalar_loop import scalar_reading, ScalarSection
 from section_controller_node.loop import SectionLoop
 from section_controller_node.wiring import local_wiring
 
-SECTION = 'mzi_c1_r1_phi'   # reads three groups: its own MZI and the two feeding it
+SECTION = 'out_r1_delta'   # reads two groups: the receivers and an output MZI's
 DT = 1e-3
 
 

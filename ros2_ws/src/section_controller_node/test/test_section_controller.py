@@ -64,7 +64,7 @@ class FakePaperChip:
         self.executor, self.spin_until = executor, spin_until
         self.chip = make_chip('paper', 2, 'clements', profile, np.random.default_rng(seed))
         self.groups = {group: [self.chip.detector_ids[i] for i in indices]
-                       for group, indices in self.chip.structure.detector_groups().items()
+                       for group, indices in self.chip.structure.reading_groups().items()
                        if group != 'receivers'}
         self.publishers = {group: self.node.create_publisher(
             Photocurrents, names.photocurrents(group), qos.LOCKSTEP) for group in self.groups}
@@ -210,12 +210,14 @@ def call(graph, client, request, timeout_s=5.0):
 
 # --- wiring (no ROS) -------------------------------------------------------------------
 
+# One Photocurrents group per section (its MZI's carries the detectors upstream too),
+# and the receivers for a screen section.
 @pytest.mark.parametrize('chip, n_modes, section_id, groups', [
     ('paper', 2, 'gen_r0_psi', ['gen_r0']),
-    ('paper', 2, 'mzi_c0_r0_phi', ['mzi_c0_r0', 'gen_r0']),
+    ('paper', 2, 'mzi_c0_r0_phi', ['mzi_c0_r0']),
     ('paper', 2, 'mzi_c0_r0_theta', ['mzi_c0_r0']),
-    ('mesh', 4, 'mzi_c0_r0_phi', ['mzi_c0_r0', 'inputs']),
-    ('mesh', 4, 'mzi_c1_r1_phi', ['mzi_c1_r1', 'mzi_c0_r0', 'mzi_c0_r2']),
+    ('mesh', 4, 'mzi_c0_r0_phi', ['mzi_c0_r0']),
+    ('mesh', 4, 'mzi_c1_r1_phi', ['mzi_c1_r1']),
     ('mesh', 4, 'out_r2_delta', ['receivers', 'mzi_c3_r1']),
 ], ids=['paper-psi', 'paper-phi', 'paper-theta', 'mesh4-c0-phi', 'mesh4-c1-phi', 'mesh4-screen'])
 def test_local_wiring_subscribes_to_exactly_the_groups_the_section_reads(
@@ -491,7 +493,7 @@ def test_set_target_service_and_latched_config(graph_factory):
     assert graph.states['mzi_c0_r0_theta'].target_pr == 0.3
 
 
-def test_dark_current_is_averaged_and_subtracted_and_groups_are_buffered(
+def test_dark_current_is_averaged_and_subtracted_from_the_one_group_the_section_reads(
         ros_context, spin_until):
     executor = make_executor('events', ros_context)
     node = SectionController('mzi_c0_r0_phi', context=ros_context,
@@ -510,28 +512,24 @@ def test_dark_current_is_averaged_and_subtracted_and_groups_are_buffered(
                                  commands.append, qos.LOCKSTEP)
         chip.create_subscription(SectionState, names.section_state('mzi_c0_r0_phi'),
                                  states.append, qos.TELEMETRY)
-        assert spin_until(executor, lambda: all(
-            p.get_subscription_count() == 1 for p in publishers.values()), 10.0, 0.02)
+        # The MZI's group carries the A detectors too: the phi section reads it alone.
+        assert spin_until(executor, lambda: publishers['mzi_c0_r0'].get_subscription_count()
+                          == 1, 10.0, 0.02)
+        assert publishers['gen_r0'].get_subscription_count() == 0
+        ids = ['mzi_c0_r0_b2', 'mzi_c0_r0_c1', 'mzi_c0_r0_c2', 'gen_r0_a1', 'gen_r0_a2']
 
-        def publish(group, sample, laser_on, currents):
-            ids = {'gen_r0': ['gen_r0_a1', 'gen_r0_a2'],
-                   'mzi_c0_r0': ['mzi_c0_r0_b2', 'mzi_c0_r0_c1', 'mzi_c0_r0_c2']}[group]
+        def publish(sample, laser_on, currents):
             msg = Photocurrents(sample=sample, laser_on=laser_on, detector_ids=ids[::-1],
                                 currents_a=list(currents)[::-1])
             msg.header.stamp = stamp(sample, 2e-3)
-            publishers[group].publish(msg)
+            publishers['mzi_c0_r0'].publish(msg)
 
-        dark = {'gen_r0': [1e-11, 2e-11], 'mzi_c0_r0': [3e-11, 4e-11, 5e-11]}
+        dark = np.array([3e-11, 4e-11, 5e-11, 1e-11, 2e-11])
         for sample, scale in enumerate((0.5, 1.5)):  # mean: the dark currents
-            for group, values in dark.items():
-                publish(group, sample, False, np.array(values) * scale)
+            publish(sample, False, dark * scale)
         assert spin_until(executor, lambda: len(commands) == 2 and len(states) == 2, 5.0, 0.01)
-        signal_a = {'gen_r0': [4e-6, 4e-6], 'mzi_c0_r0': [2e-6, 3e-6, 1e-6]}
-        # Sample 2 arrives in pieces: no answer before both groups are in.
-        publish('mzi_c0_r0', 2, True, np.add(dark['mzi_c0_r0'], signal_a['mzi_c0_r0']))
-        spin_until(executor, lambda: len(commands) > 2, 0.3, 0.01)
-        assert len(commands) == 2
-        publish('gen_r0', 2, True, np.add(dark['gen_r0'], signal_a['gen_r0']))
+        signal = np.array([2e-6, 3e-6, 1e-6, 4e-6, 4e-6])
+        publish(2, True, dark + signal)
         assert spin_until(executor, lambda: len(states) == 3, 5.0, 0.01)
         state = states[-1]
         assert state.sample == 2 and commands[-1].sample == 2
@@ -539,9 +537,8 @@ def test_dark_current_is_averaged_and_subtracted_and_groups_are_buffered(
         assert state.amplitude == pytest.approx(0.5, rel=1e-9)  # equal inputs
         assert state.loop_period_s == pytest.approx(2e-3)
         assert state.lifecycle_state == 'inactive' and not state.active
-        # A stale group reading of an answered sample is ignored.
-        publish('gen_r0', 1, True, signal_a['gen_r0'])
-        publish('mzi_c0_r0', 1, True, signal_a['mzi_c0_r0'])
+        # A stale reading of an answered sample is ignored.
+        publish(1, True, signal)
         spin_until(executor, lambda: len(commands) > 3, 0.3, 0.01)
         assert [c.sample for c in commands] == [0, 1, 2]
     finally:
