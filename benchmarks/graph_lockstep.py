@@ -154,12 +154,15 @@ def graph_run(n: int, mode: str, ticks: int, first: int = FIRST_TICK) -> GraphRu
             executor.spin_once(timeout_sec=0.05)
             if cpu_start is None and first in observer.times:
                 cpu_start = _cpu_s(_tree(process.pid))
-        if last not in observer.times or 0 not in observer.times:
+        if last not in observer.times:
             raise RuntimeError(f'no sample {last} within {DEADLINE_S:g} s')
         pids = _tree(process.pid)
         cpu = _cpu_s(pids) - (cpu_start or 0.0)
-        return GraphRun(ticks_per_s=ticks / (observer.times[last] - observer.times[first]),
-                        start_s=observer.times[0] - launched,
+        rate = ticks / (observer.times[last] - observer.times[first])
+        # Sample 0's arrival, or the first one seen less the samples before it.
+        seen = min(observer.times)
+        return GraphRun(ticks_per_s=rate,
+                        start_s=observer.times[seen] - seen / rate - launched,
                         cpu_us_per_section_tick=cpu / ticks / sections * 1e6,
                         rss_mb_per_section=_rss_mb(pids) / sections)
     finally:
@@ -183,12 +186,17 @@ def main() -> None:
     parser.add_argument('--ticks', type=int, default=300)
     args = parser.parse_args()
     separate = {int(s) for s in args.processes.split(',') if s}
+    sizes = [int(s) for s in args.sizes.split(',')]
+    # The floors, then the hosted graphs, then one process per section: after a run
+    # on the discovery server, a new participant of this process found nothing more.
+    floors = {n: (floor_ticks_per_second('graph', n, args.ticks),
+                  floor_ticks_per_second('shared', n, args.ticks)) for n in sizes}
+    hosted_runs = {n: graph_run(n, 'hosted', args.ticks) for n in sizes}
+    process_runs = {n: graph_run(n, 'processes', args.ticks) for n in sizes if n in separate}
     rows, data = [], []
-    for n in (int(s) for s in args.sizes.split(',')):
-        hosted = graph_run(n, 'hosted', args.ticks)
-        processes = graph_run(n, 'processes', args.ticks) if n in separate else None
-        pattern = floor_ticks_per_second('graph', n, args.ticks)
-        shared = floor_ticks_per_second('shared', n, args.ticks)
+    for n in sizes:
+        hosted, processes = hosted_runs[n], process_runs.get(n)
+        pattern, shared = floors[n]
         sections = len(make_structure('mesh', n, 'clements').all_section_ids)
         rows.append([n, sections, f'{hosted.ticks_per_s:.0f}',
                      f'{processes.ticks_per_s:.0f}' if processes else 'not run',

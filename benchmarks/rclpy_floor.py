@@ -40,6 +40,7 @@ from report import write_report
 PATTERNS = ('shared', 'per_section', 'graph')
 PREFIX = '/floor'
 DEADLINE_S = 600.0
+RESEND_S = 2.0
 
 
 @dataclass(frozen=True)
@@ -91,11 +92,13 @@ class Stepper(Node):
         super().__init__('floor_stepper', **kwargs)
         self.pattern = pattern
         self.sample = 0
+        self.resends = 0
         self.answers: set[str] = set()
         self.publishers_ = {topic: self.create_publisher(Photocurrents, topic, qos.LOCKSTEP_PUB)
                             for topic in pattern.readings}
-        for topic in sorted({r.command_topic for r in pattern.responders}):
-            self.create_subscription(HeaterCommand, topic, self._on_command, qos.LOCKSTEP)
+        self.command_subscriptions = {
+            topic: self.create_subscription(HeaterCommand, topic, self._on_command, qos.LOCKSTEP)
+            for topic in sorted({r.command_topic for r in pattern.responders})}
 
     def connected(self) -> bool:
         """Return whether every reading has its readers and every command topic a writer."""
@@ -106,8 +109,10 @@ class Stepper(Node):
         writers: dict[str, int] = {}
         for responder in self.pattern.responders:
             writers[responder.command_topic] = writers.get(responder.command_topic, 0) + 1
+        # Both counts are matches (not the graph's lists), so no first message is lost.
         return (all(self.publishers_[t].get_subscription_count() >= n for t, n in wanted.items())
-                and all(self.count_publishers(t) >= n for t, n in writers.items()))
+                and all(self.command_subscriptions[t].get_publisher_count() >= n
+                        for t, n in writers.items()))
 
     def publish(self) -> None:
         """Publish the current tick's readings."""
@@ -133,21 +138,22 @@ class FloorResponder(Node):
         super().__init__(f'floor_responder_{index}', **kwargs)
         self.responder = responder
         self.state_every = state_every
-        self.pending: dict[int, int] = {}
+        self.pending: dict[int, set[str]] = {}
         self.publisher = self.create_publisher(HeaterCommand, responder.command_topic,
                                                qos.LOCKSTEP_PUB)
         self.state = (self.create_publisher(SectionState, responder.state_topic, qos.LOCKSTEP)
                       if responder.state_topic else None)
         for topic in responder.readings:
-            self.create_subscription(Photocurrents, topic, self._on_reading, qos.LOCKSTEP)
+            self.create_subscription(Photocurrents, topic,
+                                     lambda msg, t=topic: self._on_reading(t, msg), qos.LOCKSTEP)
 
-    def _on_reading(self, msg: Photocurrents) -> None:
+    def _on_reading(self, topic: str, msg: Photocurrents) -> None:
         sample = int(msg.sample)
-        arrived = self.pending.get(sample, 0) + 1
-        if arrived < len(self.responder.readings):
-            self.pending[sample] = arrived
+        arrived = self.pending.setdefault(sample, set())
+        arrived.add(topic)
+        if len(arrived) < len(self.responder.readings):
             return
-        self.pending.pop(sample, None)
+        del self.pending[sample]
         self.publisher.publish(HeaterCommand(sample=sample, section_id=self.responder.section_id,
                                              voltage_v=1.0))
         if self.state is not None and sample % self.state_every == 0:
@@ -170,9 +176,19 @@ def run_stepper(pattern: Pattern, ticks: int) -> float:
                 raise RuntimeError('the responders did not connect')
         stepper.publish()
         start = time.perf_counter()
+        last = (stepper.sample, time.monotonic())
         while stepper.sample < ticks and time.monotonic() < deadline:
             executor.spin_once(timeout_sec=0.5)
+            if stepper.sample != last[0]:
+                last = (stepper.sample, time.monotonic())
+            elif time.monotonic() - last[1] > RESEND_S:
+                # A writer's half of a match can lag its reader's: send the tick again.
+                stepper.publish()
+                stepper.resends += 1
+                last = (stepper.sample, time.monotonic())
         elapsed = time.perf_counter() - start
+        if stepper.resends:
+            print(f'{stepper.resends} ticks sent again after {RESEND_S:g} s', file=sys.stderr)
         executor.shutdown()
         stepper.destroy_node()
         return stepper.sample / elapsed
