@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.node import Node
 
 from graph_harness import CONFIG_DIR, photonic, start_up
@@ -20,6 +21,9 @@ from photonic_ros.runner import make_executor
 pytestmark = pytest.mark.ros
 
 MESH4 = (CONFIG_DIR / 'mesh4.yaml').read_text()
+# No QoS event handlers: CI once hung for good in destroy_node, in an event
+# handler's __exit__, after both graphs had stopped.
+NO_EVENTS = SubscriptionEventCallbacks(use_default_callbacks=False)
 
 
 class Recorder(Node):
@@ -33,9 +37,9 @@ class Recorder(Node):
         self.observing = False
         for section_id in section_ids:
             self.create_subscription(HeaterCommand, names.heater_command(section_id),
-                                     self._on_command, qos.LOCKSTEP)
+                                     self._on_command, qos.LOCKSTEP, event_callbacks=NO_EVENTS)
             self.create_subscription(SectionState, names.section_state(section_id),
-                                     self._on_state, qos.TELEMETRY)
+                                     self._on_state, qos.TELEMETRY, event_callbacks=NO_EVENTS)
 
     def count(self):
         """Commands recorded so far."""
@@ -49,7 +53,8 @@ class Recorder(Node):
     def observe(self):
         """Subscribe to the ground truth: a chip with wait_for_observers starts now."""
         self.truth_subscription = self.create_subscription(
-            GroundTruth, names.GROUND_TRUTH, lambda msg: None, qos.TELEMETRY)
+            GroundTruth, names.GROUND_TRUTH, lambda msg: None, qos.TELEMETRY,
+            event_callbacks=NO_EVENTS)
         self.observing = True
 
     def _on_command(self, msg):
