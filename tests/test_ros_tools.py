@@ -325,10 +325,16 @@ def _read_until(process: subprocess.Popen, marker: bytes, timeout_s: float) -> b
     (['topic', 'hz', '/chip/mzi_c0_r0/photocurrents'], signal.SIGTERM, b'average rate: '),
 ], ids=['echo-ctrl-c', 'hz-sigterm'])
 def test_endless_commands_stop_cleanly_on_signals(graph, command, sig, marker):
-    process = subprocess.Popen([photonic(), *command], stdout=subprocess.PIPE,
-                               stderr=subprocess.PIPE, stdin=subprocess.DEVNULL)
+    # The graph lookup gets DISCOVERY_S: CI once saw hz end, stdout empty, within 10 s.
+    process = subprocess.Popen([photonic(), *command, '--timeout', str(DISCOVERY_S)],
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                               stdin=subprocess.DEVNULL)
     try:
-        _read_until(process, marker, 60.0)
+        try:
+            _read_until(process, marker, 60.0)
+        except AssertionError as error:
+            process.kill()
+            raise AssertionError(f'{error}; stderr: {process.stderr.read()!r}') from None
         process.send_signal(sig)
         _, err = process.communicate(timeout=30)
     finally:
