@@ -35,6 +35,9 @@ from .structure import ChipStructure
 from .correction import PassiveModel
 
 FloatArray = NDArray[np.float64]
+# An input counts as lit when its mean is this many times its point-to-point
+# scatter (``_clearly_lit``).
+LIT_SCATTER_RATIO = 10.0
 
 
 @dataclass(frozen=True)
@@ -337,13 +340,14 @@ class Characteriser:
                 self.b2[group], self.c1[group], self.c2[group]) + up)
             # C1 and C2 also follow the theta heater, which the phi heater warms.
             phi_means, phi_swings, etas = fit_sinusoids(self.sweep, np.stack([yb, y1, y2]),
-                                                        self.eta0, (u1, u2), eta_from=1)
+                                                        self.eta0, _lit_inputs(u1, u2),
+                                                        eta_from=1)
             self.powers[self.phi[group]] += np.mod(-np.angle(phi_swings[0]) / etas,
                                                    2 * np.pi / etas)
             y1, y2, yb_held, v1, v2 = yield from self._sweep(self.theta[group], (
                 self.c1[group], self.c2[group], self.b2[group]) + up)
-            means, swings, _ = fit_sinusoids(self.sweep, np.stack([y1, y2]), self.eta0, (v1, v2),
-                                             (yb_held,))
+            means, swings, _ = fit_sinusoids(self.sweep, np.stack([y1, y2]), self.eta0,
+                                             _lit_inputs(v1, v2), (yb_held,))
             # In C1's units: the swings' ratio is C1's gain over C2's.
             g = np.abs(swings[0]) / np.maximum(np.abs(swings[1]), 1e-30)
             m1, m2, v = means[0], means[1] * g, np.abs(swings[0])
@@ -394,8 +398,33 @@ def _lit_and_leak(lit: FloatArray, dark: FloatArray) -> tuple[FloatArray, FloatA
     it and its interference with the lit input ramps up; where no leak is
     measurable the lit input stands in for it.
     """
-    seen = dark.mean(axis=0) > 1e-6 * lit.mean(axis=0)
+    seen = _clearly_lit(dark)
     return lit, np.where(seen, np.clip(dark, 0.0, None), lit)
+
+
+def _lit_inputs(u1: FloatArray, u2: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Return the inputs ``fit_sinusoids`` should follow, where a random input left one dark.
+
+    A reading within its noise is no regressor: normalised by its mean it
+    swings by tens of percent from point to point, and the swing's
+    ``sqrt(u1 u2)`` with it (one 16 x 16 chip: a second coupler 52 mrad off
+    and a B2 gain 36 % low, in the pass with most weight). Where one input
+    is not clearly lit, both follow the other, as with one lit input.
+    """
+    lit = [_clearly_lit(u) for u in (u1, u2)]
+    first = np.where(lit[0] | ~lit[1], u1, u2)
+    second = np.where(lit[1] | ~lit[0], u2, u1)
+    return first, second
+
+
+def _clearly_lit(series: FloatArray) -> NDArray[np.bool_]:
+    """Tell, per site, whether a reading's mean stands above its point-to-point scatter.
+
+    A sweep's heat moves a lit input smoothly and by a few percent at most,
+    so its mean is many times its scatter; a dark one's is not.
+    """
+    scatter = np.std(np.diff(series, axis=0), axis=0) / np.sqrt(2)
+    return series.mean(axis=0) > LIT_SCATTER_RATIO * scatter
 
 
 def _splitting_ratio(quotient: FloatArray, r: FloatArray, leak_up: FloatArray,

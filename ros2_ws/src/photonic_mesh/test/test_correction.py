@@ -172,3 +172,34 @@ def test_a_model_survives_json_and_refuses_another_mesh() -> None:
         PassiveModel.from_dict(broken, chip.layout)
     with pytest.raises(ValueError, match='not a passive model'):
         PassiveModel.from_dict({'site_ids': []}, chip.layout)
+
+
+class _DarkInputRng:
+    """A generator whose complex normal draw (the interference pass's input) leaves mode 1 dark."""
+
+    def __init__(self, seed: int) -> None:
+        self.rng = np.random.default_rng(seed)
+
+    def standard_normal(self, n: int) -> np.ndarray:
+        draw = self.rng.standard_normal(n)
+        draw[1] = 0.0
+        return draw
+
+    def uniform(self, low: float, high: float, size: int) -> np.ndarray:
+        return self.rng.uniform(low, high, size)
+
+
+def test_an_interference_pass_with_a_dark_input_neither_biases_nor_outweighs_the_others() -> None:
+    # Mode 1 dark: column 0's first MZI has one lit input, so its arms are
+    # balanced and the pass says nothing of its second coupler. A dark
+    # reading's noise taken as the input's level once gave a 36 % low B2
+    # gain there, with more weight than any other pass (16 x 16, paper).
+    chip = Chip.mesh(4, 'clements', PAPER, np.random.default_rng(11))
+    found = characterise_mesh(chip, _DarkInputRng(12), passes=1)
+    site = int(chip.layout.column_groups[0][0])
+    assert chip.layout.rows[site] == 0
+    truth = chip.passive_truth().detector_gain[site]
+    estimate = found.model.detector_gain[site]
+    assert abs(estimate[0] / estimate[1] - truth[0] / truth[1]) < 0.01
+    lit = np.delete(found.theta_weight, site)
+    assert found.theta_weight[site] < 1e-3 * np.median(lit)
