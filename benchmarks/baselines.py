@@ -10,7 +10,7 @@ Samples count every chip sample a method used (bring-up, table, dark
 reading, programming, re-programming); one sample is 1 ms of chip time.
 Run: ``python benchmarks/baselines.py [--sizes 4,8,16] [--seeds 0-2]
 [--crosstalk 0,0.02,0.05] [--drift-s 3600] [--temperature-step-k 1]
-[--optimiser-max-n 8] [--set NAME=VALUE ...] [--quick]``.
+[--optimiser-max-n 8] [--set NAME=VALUE ...] [--quick] [--name REPORT]``.
 """
 
 from __future__ import annotations
@@ -100,6 +100,8 @@ def main() -> None:
     parser.add_argument('--quick', action='store_true',
                         help='N = 4 and 8, the first two seeds, the paper crosstalk only '
                              '(about 3 minutes)')
+    parser.add_argument('--name', default='baselines',
+                        help='report name: reports/NAME.md and .json (default baselines)')
     add_profile_options(parser, 'paper')
     args = parser.parse_args()
     profile = profile_from(parser, args)
@@ -121,7 +123,7 @@ def main() -> None:
                 results[(runs[0].method, n, crosstalk)] = runs
                 rows.append(_row(runs, crosstalk))
     write_report(
-        'baselines', f'Closed loop against the baselines ({profile.name} profile, seeds '
+        args.name, f'Closed loop against the baselines ({profile.name} profile, seeds '
         f'{seeds[0]}-{seeds[-1]})',
         ['method', 'N', 'crosstalk', 'samples', 'own samples', 'program samples',
          're-program samples', 'program wall s', 'worst fidelity programmed',

@@ -28,7 +28,7 @@ def main() -> None:
     parser.add_argument('--ticks', type=int, default=2000)
     parser.add_argument('--profile', default='paper')
     args = parser.parse_args()
-    rows = []
+    rows, data = [], []
     for n in (int(s) for s in args.sizes.split(',')):
         chip = Chip.mesh(n, 'clements', get_profile(args.profile), np.random.default_rng(n))
         chip.set_input_vector(np.ones(n))
@@ -41,8 +41,9 @@ def main() -> None:
         elapsed = time.perf_counter() - start
         rows.append([n, len(chip.sections), len(chip.detector_ids), f'{args.ticks / elapsed:.0f}',
                      f'{1e6 * elapsed / args.ticks:.0f}'])
+        data.append({'n': n, 'sections': len(chip.sections), 'ticks_per_s': args.ticks / elapsed})
     write_report('closed_loop_floor', f'Vectorised closed loop ({args.profile} profile)',
-                 ['N', 'sections', 'detectors', 'ticks/s', 'us/tick'], rows)
+                 ['N', 'sections', 'detectors', 'ticks/s', 'us/tick'], rows, data=data)
 
 
 if __name__ == '__main__':

@@ -14,7 +14,7 @@ one with passive errors is characterised first (``--characterise``); the
 ideal profile keeps the paper's single vector and ideal-model targets.
 Run: ``python benchmarks/lock_speed.py [--profile paper] [--sizes 2,4,8,16]
 [--seeds 0-19] [--acquisition auto|global|columns] [--[no-]characterise]
-[--set NAME=VALUE ...] [--json PATH]``.
+[--set NAME=VALUE ...] [--json PATH] [--name REPORT]``.
 """
 
 from __future__ import annotations
@@ -92,7 +92,7 @@ def run_entry(result: MeshLockResult, seed: int) -> dict[str, object]:
 
 
 def main() -> None:
-    """Run the benchmark and write reports/lock_speed.md (and ``--json``)."""
+    """Run the benchmark and write reports/lock_speed.md, or ``--name`` (and ``--json``)."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--sizes', default='2,4,8,16')
     parser.add_argument('--seeds', type=seed_range, default=seed_range('0-19'),
@@ -113,6 +113,8 @@ def main() -> None:
                         help='global: one calibration vector, every loop at once (the '
                              'paper); columns: one column at a time with its own vector; '
                              'auto (default): columns when the detectors are noisy')
+    parser.add_argument('--name', default='lock_speed',
+                        help='report name: reports/NAME.md and .json (default lock_speed)')
     add_profile_options(parser, 'ideal')
     args = parser.parse_args()
     profile = profile_from(parser, args)
@@ -143,7 +145,7 @@ def main() -> None:
                          f'{np.median(fids):.6f}', f'{max(gaps):.1e}' if gaps else '-',
                          f'{time.perf_counter() - start:.1f}'])
     seeds = f'seeds {args.seeds[0]}-{args.seeds[-1]}'
-    write_report('lock_speed', f'Ticks to lock ({profile.name} profile, {seeds})',
+    write_report(args.name, f'Ticks to lock ({profile.name} profile, {seeds})',
                  ['law', 'N', 'median ticks', 'worst', 'locked', 'worst fidelity',
                   'median fidelity', 'worst |estimate - truth|', 'wall s'], rows,
                  notes=[(f'locked: every section within 1e-3 (mean of {lock_average}) for 10 '

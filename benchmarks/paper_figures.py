@@ -363,9 +363,9 @@ def _summary_report(profile: NoiseProfile, loop: SingleLoopResult, mvm: dict[str
     ]
     write_report('paper_summary', f'Paper figures, {profile.name} profile: by the detectors '
                  'and true', ['figure', 'detectors', 'true', 'paper'], rows,
-                 notes=[f'Single loop: chip seed {loop.seed} (reports/paper_single_loop.md); '
+                 notes=[f'Single loop: chip seed {loop.seed} (paper_single_loop.md); '
                         f'MVM: pooled over {mvm["settled"]:.0f} of {mvm["chips"]:.0f} chips '
-                        '(reports/paper_mvm_2x2.md).',
+                        '(paper_mvm_2x2.md).',
                         f'Law {law}; overrides: {", ".join(overrides) or "none"}.'])
 
 
