@@ -16,7 +16,7 @@ help:
 	@echo 'make test       set everything up and run all tests'
 	@echo 'make test-core  run the core library tests only (no ROS)'
 	@echo 'make lint       flake8, pydocstyle and mypy (also part of make test)'
-	@echo 'make bench      run the benchmarks, write benchmarks/REPORT.md (about 20 min)'
+	@echo 'make bench      run the benchmarks, write benchmarks/REPORT.md (about 15 min)'
 	@echo 'make setup      create .venv and build ros2_ws (idempotent)'
 	@echo 'make build      force colcon build of ros2_ws'
 	@echo 'make clean      remove ros2_ws build/install/log'

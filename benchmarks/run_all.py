@@ -4,7 +4,7 @@
 per core), then the graph's alone, since its rates are what it measures.
 Each writes its JSON into a fresh folder, ``reports/run_<time>/`` (with
 every benchmark's log), and ``summary.py`` builds the report from that
-folder only. The full run takes about 20 minutes on 2 cores; ``--quick``
+folder only. The full run takes about 14 minutes on 2 cores; ``--quick``
 runs each benchmark small, in a few minutes (what the tests run). The
 sensitivity sweep and the calibration chooser are not in the report: run
 them on their own.
