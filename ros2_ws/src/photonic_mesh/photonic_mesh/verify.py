@@ -28,6 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from scipy.optimize import least_squares
 
 from .metrics import fidelity_free_output_phases
 
@@ -178,32 +179,100 @@ def reconstruct_with_receivers(inputs: ArrayLike, powers: ArrayLike, receivers: 
     # The alternation is not a descent (a faint pair's phase comes from the last
     # estimate): it can wander off, so the pair that explains the readings best
     # is kept (16x16: 1.2e-3 from the truth where the 60th was 1.1e-2).
-    best: tuple[float, ComplexArray, ReceiverFit] | None = None
-    energy = np.sum(i_n ** 2 + q_n ** 2), np.sum(p ** 2)
+    best: tuple[float, ComplexArray] | None = None
+    readings = _Readings(x, p, i_n, q_n, total)
     for _ in range(iterations):
         matrix = _fit_matrix(x, _outputs(p, fit._z(i_n, q_n, total), z))
         predicted = matrix @ x
         z = predicted[:-1] * predicted[1:].conj()
-        # Refit each receiver on the predicted z: I = a S + Re(c) Re z - Im(c) Im z.
-        constants = np.empty((4, n_rx), dtype=complex)
-        misfit = 0.0
-        for m in range(n_rx):
-            design = np.stack([total[m], z[m].real, -z[m].imag], axis=1)
-            coef_i = np.linalg.lstsq(design, i_n[m], rcond=None)[0]
-            coef_q = np.linalg.lstsq(design, q_n[m], rcond=None)[0]
-            misfit += float(np.sum((design @ coef_i - i_n[m]) ** 2)
-                            + np.sum((design @ coef_q - q_n[m]) ** 2))
-            constants[:, m] = (coef_i[0], coef_q[0], coef_i[1] + 1j * coef_i[2],
-                               coef_q[1] + 1j * coef_q[2])
-        fit = ReceiverFit(scale, constants[0].real, constants[1].real, constants[2],
-                          constants[3])
-        cost = (misfit / energy[0]
-                + float(np.sum((np.abs(predicted) ** 2 - p) ** 2)) / energy[1])
+        constants, residual = readings.receivers(predicted)
+        fit = _receiver_fit(scale, constants)
+        cost = float(np.sum(residual ** 2))
         if best is None or cost < best[0]:
-            best = cost, matrix, fit
+            best = cost, matrix
     if best is None:
         raise ValueError('iterations must be at least 1')
-    return best[1], best[2]
+    # Then a descent on the same cost from there: on one 16x16 chip the best
+    # iterate explained the readings 500 times worse than the true matrix did,
+    # and measured 0.9922 against a truth of 0.9967.
+    matrix = readings.descend(best[1])
+    constants, _ = readings.receivers(matrix @ x)
+    return matrix, _receiver_fit(scale, constants)
+
+
+def _receiver_fit(scale: FloatArray, constants: ComplexArray) -> ReceiverFit:
+    return ReceiverFit(scale, constants[0].real, constants[1].real, constants[2], constants[3])
+
+
+class _Readings:
+    """What the probes read, and how well a matrix explains it (``I, Q`` in receiver units).
+
+    The cost is the relative misfit of every output detector and of each
+    receiver's ``I`` and ``Q`` after its six constants are fitted to the
+    matrix's ``z`` (they are linear in them, so only the matrix is searched).
+    """
+
+    def __init__(self, x: ComplexArray, p: FloatArray, i_n: FloatArray, q_n: FloatArray,
+                 total: FloatArray) -> None:
+        self.x, self.p, self.total = x, p, total
+        self.iq = np.stack([i_n, q_n], axis=1)                # (n - 1, 2, K)
+        self.weights = (1 / np.sqrt(np.sum(self.iq ** 2)), 1 / np.sqrt(np.sum(p ** 2)))
+
+    def receivers(self, predicted: ComplexArray) -> tuple[ComplexArray, FloatArray]:
+        """Return the receivers' constants (a_I, a_Q, c_I, c_Q) and the residuals."""
+        z = predicted[:-1] * predicted[1:].conj()
+        n_rx = len(z)
+        constants = np.empty((4, n_rx), dtype=complex)
+        misfit = np.empty_like(self.iq)
+        for m in range(n_rx):
+            design = np.stack([self.total[m], z[m].real, -z[m].imag], axis=1)
+            coef = np.linalg.lstsq(design, self.iq[m].T, rcond=None)[0]   # (3, 2)
+            misfit[m] = (design @ coef).T - self.iq[m]
+            constants[:, m] = (coef[0, 0], coef[0, 1], coef[1, 0] + 1j * coef[2, 0],
+                               coef[1, 1] + 1j * coef[2, 1])
+        powers = np.abs(predicted) ** 2 - self.p
+        residual = np.concatenate([self.weights[0] * misfit.ravel(),
+                                   self.weights[1] * powers.ravel()])
+        return constants, residual
+
+    def descend(self, start: ComplexArray) -> ComplexArray:
+        """Least squares on the cost from ``start`` (Jacobian with the constants held)."""
+        n = start.shape[0]
+        x = self.x
+
+        def matrix(v: FloatArray) -> ComplexArray:
+            return v[:n * n].reshape(n, n) + 1j * v[n * n:].reshape(n, n)
+
+        def residual(v: FloatArray) -> FloatArray:
+            return self.receivers(matrix(v) @ x)[1]
+
+        def jacobian(v: FloatArray) -> FloatArray:
+            y = matrix(v) @ x                                   # (n, K)
+            constants, _ = self.receivers(y)
+            k = x.shape[1]
+            # d y[m, k] / d Re M[m, j] = x[j, k]; / d Im M[m, j] = 1j x[j, k].
+            rx = np.zeros((n - 1, 2, k, 2, n, n))
+            c = np.stack([constants[2], constants[3]], axis=1)[:, :, None, None]
+            for m in range(n - 1):
+                for part, unit in enumerate((1.0, 1j)):
+                    upper = c[m] * (unit * x.T)[None] * y[m + 1].conj()[None, :, None]
+                    lower = c[m] * y[m][None, :, None] * np.conj(unit * x.T)[None]
+                    rx[m, :, :, part, m, :] = upper.real
+                    rx[m, :, :, part, m + 1, :] = lower.real
+            powers = np.zeros((n, k, 2, n, n))
+            for m in range(n):
+                w = y[m].conj()[:, None] * x.T                 # (K, n)
+                powers[m, :, 0, m, :] = 2 * w.real
+                powers[m, :, 1, m, :] = -2 * w.imag
+            return np.concatenate([self.weights[0] * rx.reshape(-1, 2 * n * n),
+                                   self.weights[1] * powers.reshape(-1, 2 * n * n)])
+
+        start_v = np.concatenate([start.real.ravel(), start.imag.ravel()])
+        # It converges in 10-20 steps (16x16: the cost from 3e-3 to 1e-6).
+        found = least_squares(residual, start_v, jac=jacobian, method='lm', ftol=1e-4,
+                              xtol=1e-8, max_nfev=30)
+        better = float(np.sum(found.fun ** 2)) < float(np.sum(residual(start_v) ** 2))
+        return matrix(found.x) if better else start
 
 
 def compare(target: ArrayLike, measured: ArrayLike, n_probes: int) -> Verification:

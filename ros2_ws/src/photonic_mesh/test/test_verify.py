@@ -107,14 +107,16 @@ def test_the_paper_profile_estimate_tracks_the_ground_truth() -> None:
     assert abs(result.estimated_fidelity - result.fidelity_free_output_phases) < 1e-3
 
 
-def test_the_reconstruction_keeps_what_explains_the_readings_best() -> None:
-    """Recorded probes of a simulated 16x16 paper chip (chip and Haar seed 1609, verify).
+@pytest.mark.parametrize('seed', [1609, 4])
+def test_the_reconstruction_finds_the_matrix_that_explains_the_readings(seed: int) -> None:
+    """Recorded probes of simulated 16x16 paper chips (chip and Haar seed ``seed``, verify).
 
-    There the alternation between matrix and receivers wanders: its 60th
-    iterate was 1.1e-2 from the true matrix, its first 1.3e-3. The pair
-    that explains the readings best is kept.
+    The alternation between matrix and receivers wanders there: on chip 1609
+    its 60th iterate was 1.1e-2 from the true matrix and its best 1.3e-3; on
+    chip 4 its best explained the readings 500 times worse than the truth,
+    4e-3 from it. The descent from the best iterate ends within 1e-4.
     """
     from pathlib import Path
-    data = np.load(Path(__file__).parent / 'data' / 'probes_16x16_paper_seed1609.npz')
+    data = np.load(Path(__file__).parent / 'data' / f'probes_16x16_paper_seed{seed}.npz')
     measured, _ = reconstruct_with_receivers(data['inputs'], data['powers'], data['receivers'])
-    assert fidelity_free_output_phases(data['truth'], measured) > 0.998
+    assert fidelity_free_output_phases(data['truth'], measured) > 0.9998
