@@ -1,9 +1,11 @@
-"""The README's table of the graph's topics and services against a running 4x4 graph.
+"""The README's tables of the graph's endpoints against a running 4x4 graph with its orchestrator.
 
 Every topic and service the chip and the controllers offer (ROS's own
 parameter, lifecycle and logging endpoints aside) must be a row of the
 table under "## The ROS 2 graph", with its type, and every row must be in
-the graph: the table is checked against the code, not kept by hand alone.
+the graph; the orchestrator's topics, services and action likewise in the
+table under "## The orchestrator": the tables are checked against the code,
+not kept by hand alone.
 """
 
 from __future__ import annotations
@@ -14,7 +16,7 @@ import time
 
 import pytest
 
-from graph_harness import CONFIG_DIR, running_graph
+from graph_harness import mvm_config, running_graph
 
 pytestmark = pytest.mark.ros
 
@@ -27,12 +29,19 @@ ROS_OWN = re.compile(
     r'get_state|get_available_states|get_available_transitions|get_transition_graph|'
     r'transition_event)$')
 SECTIONS = 15
+ORCHESTRATOR = '/orchestrator/'
+ORCHESTRATOR_ROW = re.compile(r'^\| `(?P<name>/orchestrator/[^`]+)` \| '
+                              r'`[a-z_]+/(?P<kind>msg|srv|action)/(?P<type>[^`]+)` \|')
+
+
+def _section(start: str, end: str) -> str:
+    text = README.read_text()
+    return text[text.index(start):text.index(end)]
 
 
 def readme_rows() -> list[tuple[re.Pattern, str, bool]]:
     """Return (name pattern, short type, is a service) for each row of the graph table."""
-    text = README.read_text()
-    section = text[text.index('## The ROS 2 graph'):text.index('## The orchestrator')]
+    section = _section('## The ROS 2 graph', '## The orchestrator')
     rows = []
     for line in section.splitlines():
         match = ROW.match(line)
@@ -47,12 +56,20 @@ def _short(type_name: str) -> str:
     return type_name.split('/')[-1]
 
 
+def orchestrator_rows() -> set[tuple[str, str, str]]:
+    """Return (name, kind, short type) for each row of the orchestrator's table."""
+    section = _section('## The orchestrator', '## The command-line tools')
+    return {(m['name'], m['kind'], m['type'])
+            for m in map(ORCHESTRATOR_ROW.match, section.splitlines()) if m}
+
+
 def _settled_endpoints(node) -> set[tuple[str, str, bool]]:
-    """Wait until every section and the chip's clock show and nothing changed for 2 s."""
+    """Wait until every section, the chip's clock and the orchestrator show, then 2 s unchanged."""
     def found() -> set[tuple[str, str, bool]]:
         topics = {(n, _short(t[0]), False) for n, t in node.get_topic_names_and_types()}
         services = {(n, _short(t[0]), True) for n, t in node.get_service_names_and_types()}
-        return {e for e in topics | services if not ROS_OWN.search(e[0])}
+        return {e for e in topics | services
+                if not ROS_OWN.search(e[0]) and '/_action/' not in e[0]}
 
     deadline = time.monotonic() + 120
     last, since = found(), time.monotonic()
@@ -61,7 +78,8 @@ def _settled_endpoints(node) -> set[tuple[str, str, bool]]:
         if now != last:
             last, since = now, time.monotonic()
         states = sum(1 for n, _, _ in now if n.endswith('/state'))
-        if states == SECTIONS and ('/clock', 'Clock', False) in now:
+        if (states == SECTIONS and ('/clock', 'Clock', False) in now
+                and ('/orchestrator/verify', 'Verify', True) in now):
             if time.monotonic() - since > 2.0:
                 return now
         time.sleep(0.1)  # the poll interval of a graph query
@@ -69,18 +87,28 @@ def _settled_endpoints(node) -> set[tuple[str, str, bool]]:
 
 
 @pytest.fixture(scope='module')
-def endpoints(tmp_path_factory):
-    """Return the graph's (name, type, is a service), seen by a node of the test's own."""
+def graph(tmp_path_factory):
+    """Return the graph's (name, type, is a service) and its actions (name, type)."""
     import rclpy
-    with running_graph(CONFIG_DIR / 'mesh4.yaml', tmp_path_factory.mktemp('readme_graph')):
+    from rclpy.action import get_action_names_and_types
+    folder = tmp_path_factory.mktemp('readme_graph')
+    with running_graph(mvm_config('mesh4_mvm', folder), folder):
         context = rclpy.Context()
         rclpy.init(context=context)
         node = rclpy.create_node('readme_graph_observer', context=context)
         try:
-            return _settled_endpoints(node)
+            endpoints = _settled_endpoints(node)
+            actions = {(n, _short(t[0])) for n, t in get_action_names_and_types(node)}
+            return endpoints, actions
         finally:
             node.destroy_node()
             rclpy.try_shutdown(context=context)
+
+
+@pytest.fixture(scope='module')
+def endpoints(graph):
+    """Return the chip's and the controllers' (name, type, is a service)."""
+    return {e for e in graph[0] if not e[0].startswith(ORCHESTRATOR)}
 
 
 def test_every_endpoint_of_the_graph_is_a_row_of_the_readme(endpoints):
@@ -95,3 +123,14 @@ def test_every_row_of_the_readme_is_in_the_graph(endpoints):
     absent = [p.pattern for p, t, s in readme_rows()
               if not any(p.match(n) and t == et and s == es for n, et, es in endpoints)]
     assert not absent, f'README rows with no such endpoint in a 4x4 graph: {absent}'
+
+
+def test_the_orchestrator_table_is_what_the_orchestrator_offers(graph):
+    endpoints, actions = graph
+    offered = {(name, 'srv' if service else 'msg', kind) for name, kind, service in endpoints
+               if name.startswith(ORCHESTRATOR)}
+    offered |= {(name, 'action', kind) for name, kind in actions if name.startswith(ORCHESTRATOR)}
+    rows = orchestrator_rows()
+    assert len(offered) >= 6, f'the orchestrator did not come up: {offered}'
+    assert offered - rows == set(), 'not in the README orchestrator table'
+    assert rows - offered == set(), 'README orchestrator rows the orchestrator does not offer'
