@@ -177,8 +177,8 @@ def reconstruct_with_receivers(inputs: ArrayLike, powers: ArrayLike, receivers: 
                       np.full(n_rx, -1j))
     z = None
     # The alternation is not a descent (a faint pair's phase comes from the last
-    # estimate): it can wander off, so the pair that explains the readings best
-    # is kept (16x16: 1.2e-3 from the truth where the 60th was 1.1e-2).
+    # estimate): it can wander off, so the iterate that explains the readings
+    # best is kept (16x16: 1.2e-3 from the truth where the 60th was 1.1e-2).
     best: tuple[float, ComplexArray] | None = None
     readings = _Readings(x, p, i_n, q_n, total)
     for _ in range(iterations):
