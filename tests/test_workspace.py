@@ -386,14 +386,24 @@ def test_session_end_finds_the_processes_of_the_domain_and_kills_the_left_ones(o
     """What fails a run whose tests left a process behind (root conftest.py)."""
     domain = '230'  # a domain no test uses: the check only reads the environment
     env = {**os.environ, 'ROS_DOMAIN_ID': domain}
-    code = 'import sys, time; time.sleep(float(sys.argv[1]))'
-    lingering = subprocess.Popen([sys.executable, '-c', code, '600'], env=env)
-    ending = subprocess.Popen([sys.executable, '-c', code, '0.5'], env=env)
+    # Each says when it runs (before its exec, /proc shows the parent's
+    # environment); 'ending' ends when its stdin closes, not after a sleep
+    # that a loaded machine can outlast before the scan.
+    lingering = subprocess.Popen(
+        [sys.executable, '-c', 'import time; print("ready", flush=True); time.sleep(600)'],
+        env=env, stdout=subprocess.PIPE, text=True)
+    ending = subprocess.Popen(
+        [sys.executable, '-c', 'import sys; print("ready", flush=True); sys.stdin.read()'],
+        env=env, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
     try:
+        for process in (lingering, ending):
+            assert process.stdout is not None and process.stdout.readline() == 'ready\n'
         found = orphan_tools.in_domain(int(domain))
         assert {lingering.pid, ending.pid} <= set(found)
         assert f'(from {os.environ["PYTEST_CURRENT_TEST"]})' in found[lingering.pid]
         assert os.getpid() not in found and not orphan_tools.in_domain(229)
+        assert ending.stdin is not None
+        ending.stdin.close()
         ending.wait(10)  # reaped: a zombie's environment is empty, so it is not found
         left = orphan_tools.end(int(domain), grace_s=1.0)
         assert set(left) == {lingering.pid}
@@ -403,6 +413,9 @@ def test_session_end_finds_the_processes_of_the_domain_and_kills_the_left_ones(o
             if process.poll() is None:
                 process.kill()
                 process.wait(10)
+            for stream in (process.stdin, process.stdout):
+                if stream is not None:
+                    stream.close()
 
 
 # --- entry points ----------------------------------------------------------------
