@@ -23,7 +23,7 @@ import numpy as np
 from photonic_mesh.baselines.comparison import MethodRun, run_closed_loop, run_lut, run_optimiser
 from photonic_mesh.profiles import NoiseProfile
 
-from options import add_profile_options, profile_from, seed_range
+from options import add_name_option, add_profile_options, profile_from, seed_range
 from report import write_report
 
 # The goal at 8 x 8 after an hour of drift.
@@ -100,8 +100,7 @@ def main() -> None:
     parser.add_argument('--quick', action='store_true',
                         help='N = 4 and 8, the first two seeds, the paper crosstalk only '
                              '(about 3 minutes)')
-    parser.add_argument('--name', default='baselines',
-                        help='report name: reports/NAME.md and .json (default baselines)')
+    add_name_option(parser, 'baselines')
     add_profile_options(parser, 'paper')
     args = parser.parse_args()
     profile = profile_from(parser, args)

@@ -33,7 +33,7 @@ from photonic_mesh.chip import Chip
 from photonic_mesh.closed_loop import controller_config, lock_mesh, MeshLockResult
 from photonic_mesh.profiles import NoiseProfile
 
-from options import add_profile_options, profile_from, seed_range
+from options import add_name_option, add_profile_options, profile_from, seed_range
 from report import write_report
 
 
@@ -113,8 +113,7 @@ def main() -> None:
                         help='global: one calibration vector, every loop at once (the '
                              'paper); columns: one column at a time with its own vector; '
                              'auto (default): columns when the detectors are noisy')
-    parser.add_argument('--name', default='lock_speed',
-                        help='report name: reports/NAME.md and .json (default lock_speed)')
+    add_name_option(parser, 'lock_speed')
     add_profile_options(parser, 'ideal')
     args = parser.parse_args()
     profile = profile_from(parser, args)

@@ -1,4 +1,4 @@
-"""Options the core benchmarks share: the profile, ``--set`` overrides, seed ranges."""
+"""Options the core benchmarks share: profile, ``--set`` overrides, seed ranges, report name."""
 
 from __future__ import annotations
 
@@ -18,6 +18,12 @@ def seed_range(text: str) -> list[int]:
     if not seeds or seeds[0] < 0:
         raise argparse.ArgumentTypeError(f'no seeds in {text!r}: use A-B with 0 <= A <= B')
     return seeds
+
+
+def add_name_option(parser: argparse.ArgumentParser, default: str) -> None:
+    """``--name REPORT``: the report's name, reports/REPORT.md and .json."""
+    parser.add_argument('--name', default=default,
+                        help=f'report name: reports/NAME.md and .json (default {default})')
 
 
 def add_profile_options(parser: argparse.ArgumentParser, default_profile: str) -> None:

@@ -190,12 +190,15 @@ def cost(run: Run) -> list[str]:
     core = {c['n']: c for c in run.load('closed_loop_floor')['data']}
     graph = {d['n']: d for d in run.load('graph_lockstep')['data']}
     paper = [r for r in run.load('lock_speed_paper')['data']['runs'] if r['law'] == 'sine']
+    # Median chip samples per N (bring-up, lock) over the paper seeds, for the table and plot.
+    samples = {key: {n: _median([r[key] for r in paper if r['n_modes'] == n
+                                 and r.get(key) is not None])
+                     for n in {r['n_modes'] for r in paper}}
+               for key in ('characterisation_ticks', 'ticks_to_lock')}
     rows = []
     for n in sorted(set(core) | set(graph) | {r['n_modes'] for r in paper}):
-        ours = [r for r in paper if r['n_modes'] == n]
-        bring_up = _median([r['characterisation_ticks'] for r in ours
-                            if 'characterisation_ticks' in r])
-        lock = _median([r['ticks_to_lock'] for r in ours if r['ticks_to_lock'] is not None])
+        bring_up = samples['characterisation_ticks'].get(n, float('nan'))
+        lock = samples['ticks_to_lock'].get(n, float('nan'))
         c, g = core.get(n), graph.get(n)
         rows.append([
             n, n * (n - 1),
@@ -213,9 +216,7 @@ def cost(run: Run) -> list[str]:
     left.legend(fontsize=8)
     sizes = sorted({r['n_modes'] for r in paper})
     for key, label in (('characterisation_ticks', 'bring-up'), ('ticks_to_lock', 'lock')):
-        values = [_median([r[key] for r in paper if r['n_modes'] == n and r.get(key)])
-                  for n in sizes]
-        right.plot(sizes, values, 'o-', label=label)
+        right.plot(sizes, [samples[key][n] for n in sizes], 'o-', label=label)
     _log_axes(right, sizes, xlabel=MESH_SIZE, ylabel='chip samples (median)',
               title='paper profile, sine law')
     right.legend(fontsize=8)
