@@ -87,10 +87,14 @@ def test_a_killed_controller_process_is_restarted_and_the_mesh_stays_locked(
     assert code == 0, text[-3000:]
     assert re.search(rf'{KILLED} \(exit -9\) died; restarting it in 1 s \(restart 1 of 3\)',
                      text), text[-3000:]
-    # The chip waited for the lost sections for at most hold_after_timeouts (3) timeouts,
-    # then held them (or they were back first); a few more under load at the most.
-    timeouts = [int(n) for n in re.findall(r'\((\d+) lockstep timeouts so far\)', text)]
-    assert timeouts and max(timeouts) <= 5, timeouts
+    # After the kill the chip waited for the lost sections for at most hold_after_silence_s
+    # (3 s: 3 timeouts), then held them (or they were back first); one more under load at
+    # the most. Timeouts before the kill (a loaded machine stalls a sample) do not count.
+    before, after = text.split(f'{KILLED} (exit -9) died', 1)
+    counts = [[int(n) for n in re.findall(r'\((\d+) lockstep timeouts so far\)', part)]
+              for part in (before, after)]
+    since_kill = max(counts[1], default=0) - max(counts[0], default=0)
+    assert 0 < since_kill <= 4, counts
     for section in set(probe.states) - killed:
         during = [m for t, m in probe.states[section] if killed_at <= t <= relocked_at]
         assert during and all(m.locked for m in during), (

@@ -15,6 +15,7 @@
     initial_voltage_v: 0.0    # heater voltage before the first command, V
     # Lockstep (may change at run time).
     lockstep_timeout_s: 1.0   # wall time to wait for a sample's answers before stepping anyway
+    hold_after_silence_s: 3.0 # stop waiting for a section not heard from for this long
     startup_timeout_s: 30.0   # wall time to wait for every expected section before sample 0
     expected_sections: ['*']  # '*' = every section; or ids such as mzi_c0_r0_phi
     max_samples: 0            # stop after this many samples; 0 runs forever

@@ -125,7 +125,7 @@ class ChipNode(ChipServices, Node):
         self._book = Lockstep(self._sample_rate_hz,
                               self._expected_from(value('expected_sections')),
                               int(value('recorder_window')) if self._lockstep else 0,
-                              int(value('hold_after_timeouts')))
+                              float(value('hold_after_silence_s')))
         self._voltages = np.full(len(structure.heater_ids), float(value('initial_voltage_v')))
         self._disturbances = Disturbances(self._chip, self._heater_index)
         self._laser_requested = True
@@ -220,8 +220,8 @@ class ChipNode(ChipServices, Node):
                     self._timeout_timer.timer_period_ns = int(self._lockstep_timeout_s * 1e9)
                     if self._running():
                         self._timeout_timer.reset()
-            elif parameter.name == 'hold_after_timeouts':
-                self._book.hold_after_timeouts = int(parameter.value)
+            elif parameter.name == 'hold_after_silence_s':
+                self._book.hold_after_silence_s = float(parameter.value)
             elif parameter.name == 'startup_timeout_s':
                 self._startup_timeout_s = float(parameter.value)
             elif parameter.name in ('drop_readings', 'drop_commands'):
@@ -394,7 +394,7 @@ class ChipNode(ChipServices, Node):
                              if self._command_subscriptions[s].get_publisher_count() == 0)
             silent = book.timed_out()
             for held, why in ((gone, 'gone from the graph'),
-                              (silent, f'silent for {book.hold_after_timeouts} timeouts')):
+                              (silent, f'silent for {book.hold_after_silence_s:g} s')):
                 if held:
                     self.get_logger().warning(
                         f'holding {list_ids(held)} at the last command ({why}): stepping '

@@ -15,11 +15,16 @@ the step that applied the answers to sample ``k - 1`` (sample 0:
 ``initial_voltage_v`` on every heater).
 
 A section that has gone (the node says: no command publisher left) or that
-missed ``hold_after_timeouts`` timeouts in a row is *held*: its heater keeps
+the chip has heard nothing from, for any sample, for ``hold_after_silence_s``
+of wall time while waiting for it, is *held* at a timeout: its heater keeps
 its last command and the chip no longer waits for it, so one lost section
 does not slow the mesh to one sample per timeout. It is waited for again
 from the next sample once it commands any sample published after it was held
 (a late answer too: the chip does not wait for it, so it may always be late).
+Silence, not a count of missed timeouts: over a lossy link a live section
+misses timeouts in a row by chance (three in a row at 13 % a sample with
+30 % of readings and of commands lost), and holding it lets the chip run
+ahead of every controller until none of them answers in time again.
 
 Pure: the node (``chip_node``) tells it what it publishes and receives and
 asks it whether sample ``k + 1`` may go out.
@@ -27,7 +32,8 @@ asks it whether sample ``k + 1`` may go out.
 
 from __future__ import annotations
 
-from typing import Iterable
+import time
+from typing import Callable, Iterable
 
 
 class Lockstep:
@@ -41,16 +47,19 @@ class Lockstep:
     """
 
     def __init__(self, sample_rate_hz: float, expected: Iterable[str],
-                 recorder_window: int = 0, hold_after_timeouts: int = 3) -> None:
+                 recorder_window: int = 0, hold_after_silence_s: float = 3.0,
+                 clock: Callable[[], float] = time.monotonic) -> None:
         self.sample_rate_hz = sample_rate_hz
         self.recorder_window = recorder_window
-        self.hold_after_timeouts = hold_after_timeouts
+        self.hold_after_silence_s = hold_after_silence_s
+        self._clock = clock
         self.sample = -1
         self.expected = tuple(expected)
         self.answered: set[str] = set()  # sections that answered the last sample
         self.waiting = set(self.expected)  # expected sections that did not yet
         self.holding: set[str] = set()  # expected sections not waited for (gone or silent)
-        self._missed: dict[str, int] = {}  # timeouts in a row each section missed
+        # When the chip began waiting for each section it has heard nothing from since.
+        self._quiet_since: dict[str, float] = {}
         self._held_at: dict[str, int] = {}  # the sample each held section was held at
         self.recorded_ns = -1  # the newest /chip/recorded stamp
 
@@ -63,12 +72,15 @@ class Lockstep:
         self.sample = sample
         self.answered = set()
         self.waiting = set(self.expected) - self.holding
+        self._begin_waiting()
 
     def command(self, section_id: str, sample: int) -> bool:
         """Record a section's command for ``sample``; True if it brings a held section back.
 
-        Only an answer to the last sample counts towards the next one.
+        Only an answer to the last sample counts towards the next one; any
+        answer ends the section's silence.
         """
+        self._quiet_since.pop(section_id, None)
         back = section_id in self.holding and sample > self._held_at[section_id]
         if back:
             self.holding.discard(section_id)
@@ -76,7 +88,6 @@ class Lockstep:
         if sample == self.sample:
             self.answered.add(section_id)
             self.waiting.discard(section_id)
-            self._missed.pop(section_id, None)
         return back
 
     def expect(self, expected: Iterable[str]) -> None:
@@ -86,6 +97,13 @@ class Lockstep:
         self._held_at = {s: k for s, k in self._held_at.items() if s in self.holding}
         self.waiting = {s for s in self.expected
                         if s not in self.answered and s not in self.holding}
+        self._quiet_since = {s: t for s, t in self._quiet_since.items() if s in self.waiting}
+        self._begin_waiting()
+
+    def _begin_waiting(self) -> None:
+        now = self._clock()
+        for section in self.waiting:
+            self._quiet_since.setdefault(section, now)
 
     def missing(self) -> tuple[str, ...]:
         """Return the sections waited for that have not answered the last sample."""
@@ -97,16 +115,15 @@ class Lockstep:
         self.holding.update(held)
         self.waiting.difference_update(held)
         self._held_at.update((s, self.sample) for s in held)
+        for section in held:
+            self._quiet_since.pop(section, None)
         return held
 
     def timed_out(self) -> tuple[str, ...]:
-        """Count a timeout against each section still missing; return those now held."""
-        silent = []
-        for section in self.missing():
-            self._missed[section] = self._missed.get(section, 0) + 1
-            if self._missed[section] >= self.hold_after_timeouts:
-                silent.append(section)
-        return self.hold(silent)
+        """Hold each missing section silent for ``hold_after_silence_s``; return those held."""
+        now = self._clock()
+        return self.hold(s for s in self.missing()
+                         if now - self._quiet_since.get(s, now) >= self.hold_after_silence_s)
 
     def recorded(self, stamp_ns: int) -> None:
         """Record a recorder's report that it holds every lockstep topic up to ``stamp_ns``."""

@@ -54,10 +54,11 @@ RUNTIME_PARAMETERS: dict[str, tuple[Any, str, bool, Any, Any]] = {
     'lockstep_timeout_s': (1.0, 'lockstep: longest wall time (s) to wait for the answers to a '
                            'sample before stepping anyway (warned and counted)', False, None,
                            (0.001, 60.0)),
-    'hold_after_timeouts': (3, 'lockstep: a section that misses this many timeouts in a row, '
-                            'or has no command publisher left at a timeout, is held at its '
-                            'last command and not waited for until it answers again',
-                            False, (1, 1_000_000), None),
+    'hold_after_silence_s': (3.0, 'lockstep: a section the chip has heard nothing from (no '
+                             'command for any sample) for this long (s) while waiting for '
+                             'it, or that has no command publisher left, is held at its last '
+                             'command at a timeout and not waited for until it answers again',
+                             False, None, (0.001, 600.0)),
     'startup_timeout_s': (30.0, 'lockstep: longest wall time (s) to wait, before sample 0, '
                           'until every expected section is connected (its heater command '
                           'publisher matched, its detector groups subscribed)', False, None,

@@ -118,9 +118,10 @@ def test_a_silent_or_gone_section_is_held_and_the_others_step_at_full_speed(grap
     structure = make_structure('paper')
     observer = graph.add(Observer(graph.context, structure))
     controller = graph.add(FakeController(graph.context, structure, PAPER_VOLTAGES))
-    chip = graph.chip(chip='paper', lockstep_timeout_s=0.5, hold_after_timeouts=2)
+    chip = graph.chip(chip='paper', lockstep_timeout_s=0.5, hold_after_silence_s=0.9)
     assert graph.until(lambda: observer.latest() >= 5)
-    # theta's node still publishes but stops answering: two timeouts, then held.
+    # theta's node still publishes but stops answering: held at the timeout after
+    # 0.9 s of silence, the second.
     silent = 'mzi_c0_r0_theta'
     controller.silent.add(silent)
     start = chip.samples_stepped

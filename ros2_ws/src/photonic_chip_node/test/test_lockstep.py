@@ -33,23 +33,58 @@ def test_a_gone_section_is_held_and_waited_for_again_after_its_next_answer():
     assert book.missing() == ('a', 'b', 'c') and not book.holding
 
 
-def test_a_section_is_held_after_missing_hold_after_timeouts_in_a_row():
-    book = Lockstep(1000.0, ('a', 'b'), hold_after_timeouts=3)
-    for sample in range(2):
+class FakeClock:
+    def __init__(self):
+        self.now = 0.0
+
+    def __call__(self):
+        return self.now
+
+
+def test_a_section_is_held_once_silent_for_hold_after_silence_s():
+    clock = FakeClock()
+    book = Lockstep(1000.0, ('a', 'b'), hold_after_silence_s=3.0, clock=clock)
+    for sample in range(3):
         book.published(sample)
         book.command('a', book.sample)
-        assert book.timed_out() == ()
-    book.published(2)
-    book.command('b', book.sample)            # one answer starts the count again
+        clock.now += 1.0
+        assert book.timed_out() == ()        # b silent 1, 2, 3 s at the timeouts: held at 3
+        if sample == 1:
+            book.command('b', sample - 1)    # a late answer ends the silence too
+    assert book.holding == set()
+    book.published(3)
     book.command('a', book.sample)
-    for sample in range(3, 5):
-        book.published(sample)
-        book.command('a', book.sample)
-        assert book.timed_out() == ()
-    book.published(5)
-    book.command('a', book.sample)
+    clock.now += 1.9
+    assert book.timed_out() == ()
+    clock.now += 0.1
     assert book.timed_out() == ('b',)
     assert book.complete() and book.holding == {'b'}
+
+
+def test_a_lossy_section_that_misses_many_timeouts_in_a_row_is_not_held():
+    """A live section over a lossy link: 20 ms timeouts missed in a row, answers between."""
+    clock = FakeClock()
+    book = Lockstep(1000.0, ('a',), hold_after_silence_s=3.0, clock=clock)
+    for sample in range(1000):
+        book.published(sample)
+        clock.now += 0.02
+        if sample % 10 == 9:
+            book.command('a', sample)
+        else:
+            assert book.timed_out() == ()
+    assert not book.holding
+
+
+def test_silence_counts_only_while_the_chip_waits():
+    """A pause between samples (max_samples, a slow recorder) is not silence."""
+    clock = FakeClock()
+    book = Lockstep(1000.0, ('a',), hold_after_silence_s=3.0, clock=clock)
+    book.published(0)
+    book.command('a', 0)
+    clock.now += 100.0
+    book.published(1)
+    clock.now += 1.0
+    assert book.timed_out() == ()
 
 
 def test_held_sections_no_longer_expected_are_dropped():
