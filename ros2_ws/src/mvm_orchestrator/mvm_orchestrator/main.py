@@ -19,9 +19,8 @@ import threading
 
 import rclpy
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
-from rclpy.signals import SignalHandlerOptions
 from photonic_ros import names
-from photonic_ros.runner import make_executor, spin_until_stopped, StopFlag
+from photonic_ros.runner import init, make_executor, spin_until_stopped, StopFlag
 
 from .errors import OrchestratorError
 from .orchestrator import Orchestrator
@@ -120,7 +119,7 @@ class RecorderProcess:
 def main(args: list[str] | None = None) -> None:
     """Run the orchestrator until Ctrl-C or SIGTERM."""
     stop = StopFlag(SHUTDOWN_LIMIT_S)
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    init(args)
     stop.install()
     recorder = None
     try:

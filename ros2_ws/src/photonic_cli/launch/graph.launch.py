@@ -5,7 +5,9 @@
 The same processes and parameters as ``photonic up CONFIG`` (both come from
 photonic_cli.graph_config: GraphConfig.processes and params_file). Past 30
 processes start a Fast DDS discovery server yourself and set
-ROS_DISCOVERY_SERVER, which ``photonic up`` does for you. launch is not on
+ROS_DISCOVERY_SERVER, which ``photonic up`` does for you. A config's
+``graph_id`` (or PHOTONIC_GRAPH_ID) reaches every node as PHOTONIC_GRAPH_ID, as
+under ``photonic up``. launch is not on
 the wheel route; this file stays a thin shell, compiled by the tests.
 """
 
@@ -20,14 +22,17 @@ import yaml
 
 def _graph(context):
     from photonic_cli.graph_config import load_config
+    from photonic_ros.graph_id import ENV
     config = load_config(LaunchConfiguration('config').perform(context))
+    graph_id = config.run_graph_id()
     params = tempfile.NamedTemporaryFile('w', prefix='photonic_launch_', suffix='.yaml',
                                          delete=False)
     with params:
         yaml.safe_dump(config.params_file(), params, sort_keys=False)
     return [Node(package=p.package, executable=p.executable, name=p.node_name,
                  namespace=p.namespace, arguments=list(p.arguments),
-                 parameters=[params.name], output='screen')
+                 parameters=[params.name], output='screen',
+                 additional_env={ENV: graph_id} if graph_id else {})
             for p in config.processes()]
 
 

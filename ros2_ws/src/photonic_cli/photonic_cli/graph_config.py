@@ -23,6 +23,8 @@ Pure Python (no rclpy), so it is tested on its own. A config looks like::
       seed: 3
     discovery: auto            # auto | localhost | server
     discovery_port: 11811      # optional: fixed server port, so other tools can join
+    graph_id: lab1             # optional: a DDS partition of its own (auto: a new one
+                               # each run), apart from every other graph on the domain
     orchestrator:              # optional: start mvm_orchestrator too
       parameters: {bag_dir: bags}   # its node parameters
       target: paper_gate       # for `photonic mvm`: paper_gate, haar (seeded) or rows
@@ -45,13 +47,15 @@ overrides) unless ``controllers`` sets them.
 from __future__ import annotations
 
 from dataclasses import dataclass
+import os
 from pathlib import Path
-from typing import Any
+from typing import Any, Mapping
 
 import numpy as np
 from photonic_mesh.closed_loop import plan_for_unitary
 from photonic_mesh.profiles import apply_overrides, get_profile, NoiseProfile
 from photonic_mesh.structure import ChipStructure, make_structure
+from photonic_ros.graph_id import AUTO, check_graph_id, ENV as GRAPH_ID_ENV, new_graph_id
 import yaml
 
 from .messages import load_yaml
@@ -65,7 +69,8 @@ DEFAULT_RESTARTS = 3
 DISCOVERY_MODES = ('auto', 'localhost', 'server')
 # DESIGN.md: localhost discovery saw at most 32 processes per domain.
 LOCALHOST_PROCESS_LIMIT = 30
-_TOP_KEYS = {'chip', 'controllers', 'program', 'discovery', 'discovery_port', 'orchestrator'}
+_TOP_KEYS = {'chip', 'controllers', 'program', 'discovery', 'discovery_port', 'graph_id',
+             'orchestrator'}
 _ORCHESTRATOR_KEYS = {'parameters', 'target', 'seed', 'inputs', 'n_inputs', 'characterise',
                       'timeout_s'}
 DEFAULT_STAGE_TIMEOUT_S = 300.0
@@ -144,6 +149,7 @@ class GraphConfig:
     profile: NoiseProfile             # the chip's noise profile, overrides applied
     discovery: str = 'auto'
     discovery_port: int | None = None
+    graph_id: str | None = None       # a DDS partition of its own; 'auto': a new one per run
     input_vector: tuple[complex, ...] | None = None
     orchestrator: OrchestratorConfig | None = None
     source: str = '<dict>'
@@ -172,6 +178,19 @@ class GraphConfig:
         if self.discovery == 'auto':
             return self.n_processes > LOCALHOST_PROCESS_LIMIT
         return self.discovery == 'server'
+
+    def run_graph_id(self, given: str | None = None,
+                     environ: Mapping[str, str] = os.environ) -> str | None:
+        """Return the graph id of a run, or None (the domain's default partition).
+
+        ``given`` (``--graph-id``) wins, then the config's, then
+        ``PHOTONIC_GRAPH_ID``; ``auto`` is a new id each run. ValueError for a
+        given id that is none.
+        """
+        chosen = given or self.graph_id or environ.get(GRAPH_ID_ENV, '').strip() or None
+        if chosen == AUTO:
+            return new_graph_id(Path(self.source).stem)
+        return None if chosen is None else check_graph_id(chosen)
 
     def section_parameters(self, section_id: str) -> dict[str, Any]:
         """Every parameter of one section's controller node."""
@@ -345,6 +364,12 @@ def parse_config(document: Any, source: str = '<dict>') -> GraphConfig:
     port = doc.get('discovery_port')
     if port is not None and (not isinstance(port, int) or not 1024 <= port <= 65535):
         raise ConfigError(f'{source}: discovery_port {port!r}: give a port in 1024..65535')
+    graph_id = doc.get('graph_id')
+    if graph_id is not None and graph_id != AUTO:
+        try:
+            check_graph_id(graph_id)
+        except ValueError as error:
+            raise ConfigError(f'{source}: graph_id: {error}') from None
     input_vector = None
     if doc.get('program') is not None:
         input_vector = _program(_mapping(doc['program'], 'program'), structure, sections, source)
@@ -354,7 +379,7 @@ def parse_config(document: Any, source: str = '<dict>') -> GraphConfig:
                                      source)
     return GraphConfig(chip=chip, controller_mode=mode, common=common, sections=sections,
                        structure=structure, profile=profile, discovery=discovery,
-                       discovery_port=port, input_vector=input_vector,
+                       discovery_port=port, graph_id=graph_id, input_vector=input_vector,
                        orchestrator=orchestrator, source=source, per_process=per_process,
                        restarts=restarts)
 

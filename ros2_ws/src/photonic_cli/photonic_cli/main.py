@@ -26,6 +26,7 @@ import time
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from photonic_ros.graph_id import ENV as GRAPH_ID_ENV, join_from_environment
 import yaml
 
 from .bag_tools import add_parser as add_bag_commands
@@ -97,9 +98,16 @@ def up(args: argparse.Namespace) -> int:
             raise ConfigError(f'{args.config}: photonic mvm needs an orchestrator: section')
         if mvm and args.timeout is not None and not 0 < args.timeout < float('inf'):
             raise ConfigError(f'--timeout {args.timeout:g}: give a positive number of seconds')
-    except ValueError as error:   # a ConfigError, or a bad --only
+        graph_id = config.run_graph_id(args.graph_id)
+    except ValueError as error:   # a ConfigError, a bad --only or graph id
         print(f'photonic {args.command}: error: {error}', file=sys.stderr)
         return 2
+    if graph_id:
+        # Every process of the graph, and the monitor here, in the graph's partition.
+        os.environ[GRAPH_ID_ENV] = graph_id
+        join_from_environment()
+        print(f'photonic {args.command}: graph id {graph_id} (other tools reach it with '
+              f'{GRAPH_ID_ENV}={graph_id})', flush=True)
     flag = _stop_on_signals()
     workdir = Path(tempfile.mkdtemp(prefix='photonic_up_'))
     params_file = workdir / 'params.yaml'
@@ -286,6 +294,10 @@ def _add_process_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--verbose', action='store_true',
                         help="stream every process's output here too, not only warnings and "
                         'errors')
+    parser.add_argument('--graph-id', metavar='ID',
+                        help='keep this graph apart from every other on the domain (a DDS '
+                        "partition; auto: a new id). Default: the config's graph_id, else "
+                        f"${GRAPH_ID_ENV}, else the domain's default partition")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -322,4 +334,9 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> None:
     """Entry point of the ``photonic`` console script."""
     args = build_parser().parse_args(argv)
+    try:
+        join_from_environment()   # the tools reach the graph $PHOTONIC_GRAPH_ID names
+    except ValueError as error:
+        print(f'photonic: error: {GRAPH_ID_ENV}: {error}', file=sys.stderr)
+        sys.exit(2)
     sys.exit(args.run(args))

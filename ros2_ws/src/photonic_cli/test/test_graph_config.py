@@ -157,6 +157,8 @@ def test_hosted_controllers_are_split_into_processes_of_per_process_sections():
     ({'controllers': {'parameters': [1, 2]}}, 'must be a mapping'),
     ({'discovery': 'multicast'}, 'allowed are auto, localhost, server'),
     ({'discovery_port': 80}, 'port in 1024..65535'),
+    ({'graph_id': 'lab 1'}, "graph_id: graph id 'lab 1': give 1-64 letters, digits"),
+    ({'graph_id': 12}, 'graph_id: graph id 12'),
     ({'program': {'unitary': 'haar'}}, 'needs a mesh chip'),
     ({'chip': {'chip': 'mesh', 'n_modes': 2}, 'program': {'unitary': [[1, 1], [1, 1]]}},
      'not unitary'),
@@ -186,6 +188,20 @@ def test_hosted_controllers_are_split_into_processes_of_per_process_sections():
 def test_bad_configs_say_what_is_wrong(document, message):
     with pytest.raises(ConfigError, match=message):
         parse_config(document)
+
+
+def test_a_runs_graph_id_comes_from_the_option_the_config_or_the_environment():
+    plain = parse_config({'chip': {}}, source='cfg/mesh4.yaml')
+    named = parse_config({'chip': {}, 'graph_id': 'lab1'})
+    environ = {'PHOTONIC_GRAPH_ID': 'shell'}
+    assert plain.run_graph_id(environ={}) is None
+    assert plain.run_graph_id(environ=environ) == 'shell'
+    assert named.run_graph_id(environ=environ) == 'lab1'
+    assert named.run_graph_id('cli', environ=environ) == 'cli'
+    fresh = {plain.run_graph_id('auto', environ={}) for _ in range(3)}
+    assert len(fresh) == 3 and all(i.startswith('mesh4-') for i in fresh)
+    with pytest.raises(ValueError, match='give 1-64 letters'):
+        plain.run_graph_id('a/b')
 
 
 def test_unreadable_and_invalid_yaml_files(tmp_path):
@@ -240,6 +256,7 @@ def test_launch_file_starts_what_photonic_up_starts(monkeypatch, tmp_path, mode)
     assert declare.args == ('config',)
     document = yaml.safe_load((CONFIG_DIR / 'paper_mvm.yaml').read_text())
     document['controllers']['mode'] = mode
+    document['graph_id'] = 'lab1'
     config_file = tmp_path / 'graph.yaml'
     config_file.write_text(yaml.safe_dump(document))
     nodes = opaque.kwargs['function']({'config': str(config_file)})
@@ -248,6 +265,7 @@ def test_launch_file_starts_what_photonic_up_starts(monkeypatch, tmp_path, mode)
     assert [(n.kwargs['package'], n.kwargs['executable'], n.kwargs['name'],
              n.kwargs['namespace'], tuple(n.kwargs['arguments'])) for n in nodes] == [
         (p.package, p.executable, p.node_name, p.namespace, p.arguments) for p in expected]
+    assert all(n.kwargs['additional_env'] == {'PHOTONIC_GRAPH_ID': 'lab1'} for n in nodes)
     (params,) = {n.kwargs['parameters'][0] for n in nodes}
     try:
         assert yaml.safe_load(Path(params).read_text()) == config.params_file()

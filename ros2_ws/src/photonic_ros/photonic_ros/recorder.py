@@ -22,7 +22,6 @@ import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.signals import SignalHandlerOptions
 from rclpy.time import Time
 from rclpy.utilities import remove_ros_args
 from rosgraph_msgs.msg import Clock as ClockMessage
@@ -30,7 +29,7 @@ from rosgraph_msgs.msg import Clock as ClockMessage
 from .bag import BagError, BagWriter, DEFAULT_CHUNK_SIZE, DEFAULT_FLUSH_PERIOD_S, message_class
 from .bag.gaps import header_sample, SampleGaps
 from . import qos
-from .runner import make_executor, spin_until_stopped, StopFlag
+from .runner import init, make_executor, spin_until_stopped, StopFlag
 
 _SPIN_SLICE_S = 0.1
 PROGRESS_PERIOD_S = 0.02
@@ -317,7 +316,7 @@ def main(args: Optional[list[str]] = None) -> None:
     options = _parser().parse_args(remove_ros_args(argv)[1:])
     parent = os.getppid()
     stop = StopFlag(shutdown_limit_s=None)  # no watchdog cuts a bag's close short
-    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+    init(argv)
     stop.install()
     recorder = executor = None
 

@@ -31,6 +31,8 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
+from .graph_id import ENV as GRAPH_ID_ENV, join_from_environment
+
 
 FINISH_LIMIT_S = 15.0
 SHUTDOWN_LIMIT_S = 40.0
@@ -127,12 +129,24 @@ def spin_nodes(nodes: Sequence[Node], executor_kind: str = 'events',
             node.destroy_node()
 
 
+def init(args: list[str] | None = None) -> None:
+    """Init rclpy for a node process: in the graph ``PHOTONIC_GRAPH_ID`` names, no handlers.
+
+    The process's StopFlag handles the signals. An invalid id ends the process, saying why.
+    """
+    try:
+        join_from_environment()
+    except ValueError as error:
+        sys.exit(f'{GRAPH_ID_ENV}: {error}')
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+
+
 def run(make_nodes: Callable[[], Sequence[Node]], args: list[str] | None = None,
         executor_kind: str = 'events', shutdown_limit_s: float | None = SHUTDOWN_LIMIT_S
         ) -> None:
     """Entry-point body: init rclpy, build nodes, spin until a signal, always shut down."""
     stop = StopFlag(shutdown_limit_s)
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    init(args)
     stop.install()
     try:
         spin_nodes(make_nodes(), executor_kind, stop=stop)
