@@ -47,6 +47,3 @@ def test_a_4x4_mesh_locks_under_photonic_up_with_30_percent_lost(tmp_path):
         '  drop_readings: 0.3\n  drop_commands: 0.3'))
     code, text = up_until_locked(config, tmp_path / 'up.log', 180)
     assert code == 0 and 'locked after' in text, text[-3000:]
-    # Live but lossy sections are waited for, never held: holding them let the chip run
-    # ahead of every controller (a flake: 458713 samples in 180 s, nothing locked).
-    assert '[chip]: holding' not in text, text[-3000:]

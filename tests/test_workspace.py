@@ -320,6 +320,15 @@ def test_fastdds_profile_keeps_traffic_local_and_sizes_the_shm_ports(fastdds_shm
 
 
 @pytest.mark.ros
+def test_a_tools_profile_has_no_shared_memory_and_stays_local(fastdds_shm_cleanup):
+    from photonic_ros.middleware import configure_process
+    env = dict(os.environ)
+    configure_process(env, shared_memory=False)
+    addresses, ports = _participant_of(env)
+    assert addresses == {'127.0.0.1'} and not ports, (addresses, ports)
+
+
+@pytest.mark.ros
 def test_fastdds_profile_sends_the_middlewares_errors_to_stderr(tmp_path, fastdds_shm_cleanup):
     # The project's profile with one element Fast DDS does not know: it logs a parse error.
     profile = Path(os.environ['FASTRTPS_DEFAULT_PROFILES_FILE']).read_text()

@@ -22,7 +22,7 @@ import yaml
 
 def _graph(context):
     from photonic_cli.graph_config import load_config
-    from photonic_ros.graph_id import ENV
+    from photonic_ros.middleware import ENV
     config = load_config(LaunchConfiguration('config').perform(context))
     graph_id = config.run_graph_id()
     params = tempfile.NamedTemporaryFile('w', prefix='photonic_launch_', suffix='.yaml',

@@ -55,7 +55,7 @@ import numpy as np
 from photonic_mesh.closed_loop import plan_for_unitary
 from photonic_mesh.profiles import apply_overrides, get_profile, NoiseProfile
 from photonic_mesh.structure import ChipStructure, make_structure
-from photonic_ros.graph_id import AUTO, check_graph_id, ENV as GRAPH_ID_ENV, new_graph_id
+from photonic_ros.middleware import AUTO, check_graph_id, ENV as GRAPH_ID_ENV, new_graph_id
 import yaml
 
 from .messages import load_yaml

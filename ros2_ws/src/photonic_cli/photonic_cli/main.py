@@ -26,7 +26,7 @@ import time
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from photonic_ros.graph_id import ENV as GRAPH_ID_ENV, join_from_environment
+from photonic_ros.middleware import configure_process, ENV as GRAPH_ID_ENV
 import yaml
 
 from .bag_tools import add_parser as add_bag_commands
@@ -103,9 +103,10 @@ def up(args: argparse.Namespace) -> int:
         print(f'photonic {args.command}: error: {error}', file=sys.stderr)
         return 2
     if graph_id:
-        # Every process of the graph, and the monitor here, in the graph's partition.
         os.environ[GRAPH_ID_ENV] = graph_id
-        join_from_environment()
+    # Every process of the graph, and the monitor here, in the graph's partition.
+    configure_process()
+    if graph_id:
         print(f'photonic {args.command}: graph id {graph_id} (other tools reach it with '
               f'{GRAPH_ID_ENV}={graph_id})', flush=True)
     flag = _stop_on_signals()
@@ -335,7 +336,9 @@ def main(argv: list[str] | None = None) -> None:
     """Entry point of the ``photonic`` console script."""
     args = build_parser().parse_args(argv)
     try:
-        join_from_environment()   # the tools reach the graph $PHOTONIC_GRAPH_ID names
+        if args.command not in ('up', 'mvm', 'run'):   # up joins its own graph, run a node's
+            # A tool lives for seconds: UDP only, no shared-memory port to inherit.
+            configure_process(shared_memory=False)
     except ValueError as error:
         print(f'photonic: error: {GRAPH_ID_ENV}: {error}', file=sys.stderr)
         sys.exit(2)

@@ -31,7 +31,7 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
-from .graph_id import ENV as GRAPH_ID_ENV, join_from_environment
+from .middleware import configure_process, ENV as GRAPH_ID_ENV
 
 
 FINISH_LIMIT_S = 15.0
@@ -135,7 +135,7 @@ def init(args: list[str] | None = None) -> None:
     The process's StopFlag handles the signals. An invalid id ends the process, saying why.
     """
     try:
-        join_from_environment()
+        configure_process()
     except ValueError as error:
         sys.exit(f'{GRAPH_ID_ENV}: {error}')
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)

@@ -1,4 +1,4 @@
-"""Graph ids without ROS: the derived Fast DDS profile and joining from the environment."""
+"""A process's Fast DDS profile without ROS: graph partitions, tools without shared memory."""
 
 from pathlib import Path
 import tempfile
@@ -6,7 +6,7 @@ import xml.etree.ElementTree as ET
 
 import pytest
 
-from photonic_ros.graph_id import check_graph_id, join_from_environment, new_graph_id, \
+from photonic_ros.middleware import check_graph_id, configure_process, new_graph_id, \
     partition, profile_xml, write_profile
 
 LOCALHOST = Path(__file__).resolve().parent.parent / 'config' / 'fastdds_localhost.xml'
@@ -50,24 +50,59 @@ def test_a_default_profile_of_the_base_gets_its_partition_replaced(tmp_path):
 def test_joining_twice_gives_the_same_profile(tmp_path, monkeypatch):
     monkeypatch.setattr(tempfile, 'tempdir', str(tmp_path))   # the profiles' folder
     environ = {'PHOTONIC_GRAPH_ID': 'lab1', 'FASTRTPS_DEFAULT_PROFILES_FILE': str(LOCALHOST)}
-    assert join_from_environment(environ) == 'lab1'
+    assert configure_process(environ) == 'lab1'
     first = environ['FASTRTPS_DEFAULT_PROFILES_FILE']
     assert Path(first).parent.parent == tmp_path
     assert b'photonic.lab1' in Path(first).read_bytes()
-    join_from_environment(environ)     # a child of a process that joined: same file
+    configure_process(environ)     # a child of a process that joined: same file
     assert environ['FASTRTPS_DEFAULT_PROFILES_FILE'] == first
     environ['PHOTONIC_GRAPH_ID'] = 'lab2'   # another id from a joined base: that id only
-    join_from_environment(environ)
+    configure_process(environ)
     assert _defaults(ET.parse(environ['FASTRTPS_DEFAULT_PROFILES_FILE']).getroot()) == {
         'publisher': ['photonic.lab2'], 'subscriber': ['photonic.lab2']}
     assert write_profile('lab1', LOCALHOST, tmp_path) == write_profile('lab1', LOCALHOST,
                                                                        tmp_path)
 
 
-def test_without_an_id_nothing_changes():
+def test_without_an_id_a_node_keeps_the_profile():
     environ = {'FASTRTPS_DEFAULT_PROFILES_FILE': str(LOCALHOST), 'PHOTONIC_GRAPH_ID': ' '}
-    assert join_from_environment(environ) is None
+    assert configure_process(environ) is None
     assert environ['FASTRTPS_DEFAULT_PROFILES_FILE'] == str(LOCALHOST)
+
+
+def _transports(root):
+    (participant,) = [e for e in root.iter(NS + 'participant')
+                      if e.get('is_default_profile') == 'true']
+    return [t.text for t in participant.iter(NS + 'transport_id')]
+
+
+def test_a_tool_drops_the_shared_memory_transport(tmp_path, monkeypatch):
+    monkeypatch.setattr(tempfile, 'tempdir', str(tmp_path))
+    assert _transports(ET.parse(LOCALHOST).getroot()) == ['photonic_shm',
+                                                          'photonic_udp_localhost']
+    environ = {'FASTRTPS_DEFAULT_PROFILES_FILE': str(LOCALHOST)}
+    assert configure_process(environ, shared_memory=False) is None
+    tool = ET.parse(environ['FASTRTPS_DEFAULT_PROFILES_FILE']).getroot()
+    assert _transports(tool) == ['photonic_udp_localhost']
+    assert not list(tool.iter(NS + 'partition'))        # no graph id: no partition
+    environ['PHOTONIC_GRAPH_ID'] = 'lab1'            # both at once
+    configure_process(environ, shared_memory=False)
+    both = ET.parse(environ['FASTRTPS_DEFAULT_PROFILES_FILE']).getroot()
+    assert _transports(both) == ['photonic_udp_localhost']
+    assert _defaults(both)['publisher'] == ['photonic.lab1']
+    assert configure_process({}, shared_memory=False) is None   # no profile: nothing to drop
+
+
+def test_a_participant_with_shared_memory_only_keeps_it(tmp_path):
+    base = tmp_path / 'shm_only.xml'
+    base.write_text(
+        '<dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles"><profiles>'
+        '<transport_descriptors><transport_descriptor><transport_id>s</transport_id>'
+        '<type>SHM</type></transport_descriptor></transport_descriptors>'
+        '<participant profile_name="p" is_default_profile="true"><rtps><userTransports>'
+        '<transport_id>s</transport_id></userTransports></rtps></participant>'
+        '</profiles></dds>')
+    assert _transports(ET.fromstring(profile_xml(None, base, shared_memory=False))) == ['s']
 
 
 @pytest.mark.parametrize('bad', ['', 'a b', 'auto', 'x' * 65, 'lab/1', 7])
@@ -76,7 +111,7 @@ def test_a_bad_id_says_what_is_allowed(bad):
         check_graph_id(bad)
     if isinstance(bad, str) and bad.strip():   # refused before anything is written
         with pytest.raises(ValueError):
-            join_from_environment({'PHOTONIC_GRAPH_ID': bad})
+            configure_process({'PHOTONIC_GRAPH_ID': bad})
 
 
 def test_new_ids_are_valid_and_differ():
