@@ -95,9 +95,10 @@ def summary(products: list[dict[str, Any]]) -> dict[str, float]:
 class GroundTruthLog:
     """The screen heaters' phases while they are off, per sample, and the latest matrix.
 
-    Evaluation only. ``listen`` subscribes once the chip publishes: a ground
-    truth subscription before that would count as the observer the chip
-    waits for (``wait_for_observers``), which is the recorder's.
+    Evaluation only. ``listen`` subscribes at once when the chip waits for
+    this reader too (``photonic mvm`` starting the chip adds one to its
+    ``wait_for_observers``); otherwise once the chip publishes, since an earlier
+    subscription would take the place the chip keeps for the recorder.
     """
 
     KEEP_SAMPLES = 100_000
@@ -119,11 +120,15 @@ class GroundTruthLog:
             if len(self.screen) > self.KEEP_SAMPLES:
                 del self.screen[min(self.screen)]
 
-    def listen(self, node: Any, structure: Any) -> None:
-        """Subscribe to the ground truth once the chip's first reading arrives."""
+    def listen(self, node: Any, structure: Any, at_once: bool) -> None:
+        """Subscribe to the ground truth now, or once the chip's first reading arrives."""
         from photonic_interfaces.msg import GroundTruth, Photocurrents
         from photonic_mesh.structure import detector_group
         from photonic_ros import names, qos
+        if at_once:
+            node.create_subscription(GroundTruth, names.GROUND_TRUTH, self.on_message,
+                                     qos.TELEMETRY)
+            return
         subscriptions: list[Any] = []
 
         def on_first_reading(_: Any) -> None:
@@ -162,11 +167,13 @@ class GroundTruthLog:
 class Experiment:
     """Runs on its own rclpy context in a thread beside the supervised graph."""
 
-    def __init__(self, config: GraphConfig, report: Path | None, timeout_s: float) -> None:
+    def __init__(self, config: GraphConfig, report: Path | None, timeout_s: float,
+                 truth_at_start: bool = False) -> None:
         assert config.orchestrator is not None
         self.config = config
         self.report = report
         self.timeout_s = timeout_s
+        self.truth_at_start = truth_at_start   # the chip waits for our ground-truth reader
         self.stop = threading.Event()
         self.code: int | None = None
         self.error = ''
@@ -208,7 +215,7 @@ class Experiment:
         executor = make_executor('single', context)
         executor.add_node(node)
         truth = GroundTruthLog()
-        truth.listen(node, self.config.structure)
+        truth.listen(node, self.config.structure, self.truth_at_start)
         progress = Progress(console)
         try:
             progress.show('starting the graph')

@@ -247,9 +247,16 @@ class GraphConfig:
             found.append(GraphProcess('orchestrator', 'mvm_orchestrator', 'orchestrator'))
         return found
 
-    def params_file(self) -> dict[str, Any]:
-        """Return a ROS parameters file keyed by node name, for ``--params-file``."""
-        doc: dict[str, Any] = {'/chip': {'ros__parameters': self.chip_parameters()}}
+    def params_file(self, truth_observers: int = 0) -> dict[str, Any]:
+        """Return a ROS parameters file keyed by node name, for ``--params-file``.
+
+        ``truth_observers`` more ground-truth readers (``photonic mvm``'s own)
+        join the config's ``wait_for_observers`` for the chip's sample 0.
+        """
+        chip = self.chip_parameters()
+        if truth_observers:
+            chip['wait_for_observers'] = int(chip.get('wait_for_observers', 0)) + truth_observers
+        doc: dict[str, Any] = {'/chip': {'ros__parameters': chip}}
         for section_id in self.sections:
             doc[f'/mesh/{section_id}'] = {'ros__parameters': self.section_parameters(section_id)}
         if self.orchestrator is not None:

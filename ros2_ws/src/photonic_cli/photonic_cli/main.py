@@ -112,7 +112,11 @@ def up(args: argparse.Namespace) -> int:
     flag = _stop_on_signals()
     workdir = Path(tempfile.mkdtemp(prefix='photonic_up_'))
     params_file = workdir / 'params.yaml'
-    params_file.write_text(yaml.safe_dump(config.params_file(), sort_keys=False))
+    # photonic mvm's own ground-truth reader is there from the chip's sample 0, as the
+    # recorder is: a reader that matched late found the screen already on (a CI flake).
+    truth_at_start = mvm and 'chip' in chosen
+    params_file.write_text(yaml.safe_dump(config.params_file(truth_observers=int(truth_at_start)),
+                                          sort_keys=False))
     log_dir = Path(args.log_dir) if args.log_dir else default_log_dir(Path(args.config))
     supervisor = Supervisor(dict(os.environ), log_dir, args.verbose)
     print(f'photonic {args.command}: node logs in {log_dir}'
@@ -142,7 +146,7 @@ def up(args: argparse.Namespace) -> int:
             from .experiment import Experiment
             report = Path(args.report) if args.report else None
             timeout = args.timeout if args.timeout is not None else config.orchestrator.timeout_s
-            experiment = Experiment(config, report, timeout)
+            experiment = Experiment(config, report, timeout, truth_at_start)
             experiment.start()
         elif args.until_locked is not None:
             monitor = _Monitor(config)

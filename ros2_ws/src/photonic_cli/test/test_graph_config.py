@@ -204,6 +204,16 @@ def test_a_runs_graph_id_comes_from_the_option_the_config_or_the_environment():
         plain.run_graph_id('a/b')
 
 
+def test_photonic_mvms_ground_truth_reader_joins_the_chips_observers():
+    document = yaml.safe_load((CONFIG_DIR / 'mesh4_mvm.yaml').read_text())
+    config = parse_config(document)
+    assert config.params_file()['/chip']['ros__parameters']['wait_for_observers'] == 1
+    chip = config.params_file(truth_observers=1)['/chip']['ros__parameters']
+    assert chip['wait_for_observers'] == 2     # the recorder and photonic mvm
+    assert parse_config({'chip': {}}).params_file(1)['/chip']['ros__parameters'][
+        'wait_for_observers'] == 1
+
+
 def test_unreadable_and_invalid_yaml_files(tmp_path):
     with pytest.raises(ConfigError, match='cannot read config'):
         load_config(tmp_path / 'missing.yaml')
