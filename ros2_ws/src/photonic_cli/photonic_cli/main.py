@@ -26,7 +26,8 @@ import time
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from photonic_ros.middleware import configure_process, ENV as GRAPH_ID_ENV
+from photonic_ros.middleware import configure_process, ENV as GRAPH_ID_ENV, \
+    SHARED_MEMORY_ENV
 import yaml
 
 from .bag_tools import add_parser as add_bag_commands
@@ -112,8 +113,8 @@ def up(args: argparse.Namespace) -> int:
     flag = _stop_on_signals()
     workdir = Path(tempfile.mkdtemp(prefix='photonic_up_'))
     params_file = workdir / 'params.yaml'
-    # photonic mvm's own ground-truth reader is there from the chip's sample 0, as the
-    # recorder is: a reader that matched late found the screen already on (a CI flake).
+    # photonic mvm's ground-truth reader is there from the chip's sample 0, as the
+    # recorder is: one that matched late could find the output screen already on.
     truth_at_start = mvm and 'chip' in chosen
     params_file.write_text(yaml.safe_dump(config.params_file(truth_observers=int(truth_at_start)),
                                           sort_keys=False))
@@ -225,7 +226,10 @@ def _supervise(supervisor: Supervisor, restartable: set[str], restarts: Restarts
     for name, when in list(due.items()):
         if not fatal and now >= when:
             del due[name]
-            child = supervisor.restart(name, ['-p', 'resume_from_chip:=true'])
+            # UDP only: the others may write into its predecessor's shared-memory port
+            # for a while (it takes the dead process's participant id, and the port).
+            child = supervisor.restart(name, ['-p', 'resume_from_chip:=true'],
+                                       {SHARED_MEMORY_ENV: '0'})
             print(f'photonic up: restarted {name} (pid {child.process.pid})', flush=True)
     return fatal
 

@@ -110,12 +110,16 @@ class Supervisor:
         self.children: list[Child] = []
         self._pumps: list[threading.Thread] = []
 
-    def start(self, name: str, argv: Sequence[str], append_log: bool = False) -> Child:
-        """Start ``argv`` as a child named ``name`` (output as the class doc says)."""
+    def start(self, name: str, argv: Sequence[str], append_log: bool = False,
+              env: dict[str, str] | None = None) -> Child:
+        """Start ``argv`` as a child named ``name`` (output as the class doc says).
+
+        ``env`` adds to (or overrides) the supervisor's environment for it.
+        """
         piped = self.log_dir is not None
         if self.log_dir is not None:
             self.log_dir.mkdir(parents=True, exist_ok=True)
-        process = subprocess.Popen(list(argv), env=self.env,
+        process = subprocess.Popen(list(argv), env={**self.env, **(env or {})},
                                    stdout=subprocess.PIPE if piped else None,
                                    stderr=subprocess.STDOUT if piped else None,
                                    stdin=subprocess.DEVNULL, preexec_fn=_die_with_parent,
@@ -131,12 +135,13 @@ class Supervisor:
         self.children.append(child)
         return child
 
-    def restart(self, name: str, extra: Sequence[str] = ()) -> Child:
+    def restart(self, name: str, extra: Sequence[str] = (),
+                env: dict[str, str] | None = None) -> Child:
         """Start the dead child ``name`` again, ``extra`` added to its argv; its log goes on."""
         [old] = [c for c in self.children if c.name == name]
         assert old.process.poll() is not None, f'{name} is still running'
         self.children.remove(old)
-        child = self.start(name, [*old.argv, *extra], append_log=True)
+        child = self.start(name, [*old.argv, *extra], append_log=True, env=env)
         child.argv = old.argv
         return child
 

@@ -10,10 +10,11 @@ before its first participant (``configure_process``): the nodes' entry
 points and the ``photonic`` tools do; ``photonic up`` sets it for its
 processes. Without it a process stays in the domain's default partition.
 
-Short-lived tools use no shared memory (``shared_memory=False``): a process
-that takes the participant id of one that just ended gets its shared-memory
-port too, and a long-lived writer may go on writing into its predecessor's
-port (Fast DDS issues 5053, 5469). 37 ``photonic topic echo --once`` in a row
+Short-lived tools and restarted processes use no shared memory
+(``shared_memory=False``, or ``PHOTONIC_SHARED_MEMORY=0``): a process that
+takes the participant id of one that just ended gets its shared-memory port
+too, and a long-lived writer may go on writing into its predecessor's port
+(Fast DDS issues 5053, 5469). 37 ``photonic topic echo --once`` in a row
 here: 7 waited 5-8 s for a message over shared memory, none over UDP (3.5 s
 at most).
 
@@ -35,6 +36,7 @@ from typing import MutableMapping
 import xml.etree.ElementTree as ET
 
 ENV = 'PHOTONIC_GRAPH_ID'
+SHARED_MEMORY_ENV = 'PHOTONIC_SHARED_MEMORY'   # '0': this process uses UDP only
 PROFILES_ENV = 'FASTRTPS_DEFAULT_PROFILES_FILE'
 _FASTDDS_3_ENV = 'FASTDDS_DEFAULT_PROFILES_FILE'   # the name Fast DDS 3 reads
 PARTITION_PREFIX = 'photonic.'
@@ -127,13 +129,16 @@ def write_profile(graph_id: str | None, base: Path | None, shared_memory: bool =
 
 
 def configure_process(environ: MutableMapping[str, str] = os.environ,
-                      shared_memory: bool = True) -> str | None:
+                      shared_memory: bool | None = None) -> str | None:
     """Point the profile at the graph ``PHOTONIC_GRAPH_ID`` names, and its transports.
 
+    ``shared_memory`` None: as ``PHOTONIC_SHARED_MEMORY`` says (unset: yes).
     Call before the process's first participant: Fast DDS reads the profile
     once. Returns the graph id, or None when the variable is unset or empty.
     ValueError if it is no valid id.
     """
+    if shared_memory is None:
+        shared_memory = environ.get(SHARED_MEMORY_ENV, '').strip() != '0'
     graph_id = environ.get(ENV, '').strip() or None
     if graph_id is not None:
         check_graph_id(graph_id)

@@ -91,6 +91,10 @@ def test_a_tool_drops_the_shared_memory_transport(tmp_path, monkeypatch):
     assert _transports(both) == ['photonic_udp_localhost']
     assert _defaults(both)['publisher'] == ['photonic.lab1']
     assert configure_process({}, shared_memory=False) is None   # no profile: nothing to drop
+    restarted = {'FASTRTPS_DEFAULT_PROFILES_FILE': str(LOCALHOST), 'PHOTONIC_SHARED_MEMORY': '0'}
+    configure_process(restarted)                    # a process photonic up restarted
+    assert _transports(ET.parse(restarted['FASTRTPS_DEFAULT_PROFILES_FILE']).getroot()) == [
+        'photonic_udp_localhost']
 
 
 def test_a_participant_with_shared_memory_only_keeps_it(tmp_path):
