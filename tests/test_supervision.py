@@ -4,7 +4,8 @@
 its sections (their heaters keep the last command) and steps on, and the new
 process resumes from the voltages the chip holds. The other sections must
 stay locked throughout (from 0 W, a downstream section's error reached 0.49),
-and the restarted ones lock again.
+and the restarted ones lock again: one of three processes of a 4x4, and two
+of four (32 of 63 sections) of an 8x8 at once.
 """
 
 import os
@@ -24,7 +25,17 @@ from photonic_ros.runner import make_executor
 
 pytestmark = pytest.mark.ros
 
-KILLED = 'controllers_1'
+
+def _report_rate(probe, killed_at, relocked_at):
+    """Print the chip's sample rate before the kill and until the killed sections re-locked."""
+    log = max(probe.states.values(), key=len)
+
+    def rate(start, end):
+        seen = [(t, m.sample) for t, m in log if start <= t <= end]
+        return (seen[-1][1] - seen[0][1]) / (seen[-1][0] - seen[0][0]) if len(seen) > 1 else 0.0
+    print(f'samples/s: {rate(killed_at - 5.0, killed_at):.0f} in the 5 s before the kill, '
+          f'{rate(killed_at, relocked_at):.0f} over the {relocked_at - killed_at:.1f} s until '
+          'the killed sections re-locked')
 
 
 class States(Node):
@@ -56,24 +67,32 @@ class States(Node):
         return True
 
 
+@pytest.mark.parametrize('n_modes, per_process, victims', [
+    (4, 5, ('controllers_1',)),                   # 3 processes, the middle one
+    (8, 16, ('controllers_1', 'controllers_3')),  # 63 sections in 4 processes, two at once
+])
 def test_a_killed_controller_process_is_restarted_and_the_mesh_stays_locked(
-        ros_context, spin_until, tmp_path, fastdds_shm_cleanup):
-    config = tmp_path / 'mesh4.yaml'
+        ros_context, spin_until, tmp_path, fastdds_shm_cleanup, n_modes, per_process, victims):
+    config = tmp_path / f'mesh{n_modes}.yaml'
     config.write_text((CONFIG_DIR / 'mesh4.yaml').read_text().replace(
-        'mode: hosted', 'mode: hosted\n  per_process: 5'))
+        'n_modes: 4', f'n_modes: {n_modes}').replace(
+        'mode: hosted', f'mode: hosted\n  per_process: {per_process}'))
     groups = load_config(config).hosted_groups()
-    killed = set(groups[1])
+    killed = {s for name in victims for s in groups[int(name.rsplit('_', 1)[1])]}
     log = tmp_path / 'up.log'
     process = start_up(config, log)
     probe = States(ros_context, [s for group in groups for s in group])
     executor = make_executor('events', ros_context)
     executor.add_node(probe)
     try:
-        assert spin_until(executor, probe.all_locked, 120.0), log.read_text()[-3000:]
-        pid = int(re.search(rf'started {KILLED} \(pid (\d+)\)', log.read_text()).group(1))
+        assert spin_until(executor, probe.all_locked, 180.0), log.read_text()[-3000:]
+        pids = [int(re.search(rf'started {name} \(pid (\d+)\)', log.read_text()).group(1))
+                for name in victims]
         killed_at = time.monotonic()
-        os.kill(pid, signal.SIGKILL)
-        assert spin_until(executor, lambda: f'restarted {KILLED}' in log.read_text(), 60.0), \
+        for pid in pids:
+            os.kill(pid, signal.SIGKILL)
+        assert spin_until(executor, lambda: all(f'restarted {name}' in log.read_text()
+                                                for name in victims), 60.0), \
             log.read_text()[-3000:]
         assert spin_until(executor, lambda: probe.all_locked(killed_at, killed), 120.0), \
             log.read_text()[-3000:]
@@ -85,12 +104,13 @@ def test_a_killed_controller_process_is_restarted_and_the_mesh_stays_locked(
         code = stop(process)
     text = log.read_text()
     assert code == 0, text[-3000:]
-    assert re.search(rf'{KILLED} \(exit -9\) died; restarting it in 1 s \(restart 1 of 3\)',
-                     text), text[-3000:]
+    for name in victims:
+        assert re.search(rf'{name} \(exit -9\) died; restarting it in 1 s \(restart 1 of 3\)',
+                         text), text[-3000:]
     # After the kill the chip waited for the lost sections for at most hold_after_silence_s
     # (3 s: 3 timeouts), then held them (or they were back first); one more under load at
     # the most. Timeouts before the kill (a loaded machine stalls a sample) do not count.
-    before, after = text.split(f'{KILLED} (exit -9) died', 1)
+    before, after = text.split(f'{victims[0]} (exit -9) died', 1)
     counts = [[int(n) for n in re.findall(r'\((\d+) lockstep timeouts so far\)', part)]
               for part in (before, after)]
     since_kill = max(counts[1], default=0) - max(counts[0], default=0)
@@ -99,5 +119,6 @@ def test_a_killed_controller_process_is_restarted_and_the_mesh_stays_locked(
         during = [m for t, m in probe.states[section] if killed_at <= t <= relocked_at]
         assert during and all(m.locked for m in during), (
             section, [(m.sample, m.error) for m in during if not m.locked][:5])
+    _report_rate(probe, killed_at, relocked_at)
     for section in killed:   # each resumed from what the chip held on its heater
         assert re.search(rf'\[mesh\.{section}\]: resuming from [0-9.e-]+ W', text), section
