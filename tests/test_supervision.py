@@ -26,18 +26,6 @@ from photonic_ros.runner import make_executor
 pytestmark = pytest.mark.ros
 
 
-def _report_rate(probe, killed_at, relocked_at):
-    """Print the chip's sample rate before the kill and until the killed sections re-locked."""
-    log = max(probe.states.values(), key=len)
-
-    def rate(start, end):
-        seen = [(t, m.sample) for t, m in log if start <= t <= end]
-        return (seen[-1][1] - seen[0][1]) / (seen[-1][0] - seen[0][0]) if len(seen) > 1 else 0.0
-    print(f'samples/s: {rate(killed_at - 5.0, killed_at):.0f} in the 5 s before the kill, '
-          f'{rate(killed_at, relocked_at):.0f} over the {relocked_at - killed_at:.1f} s until '
-          'the killed sections re-locked')
-
-
 class States(Node):
     """Every state of every section, with the wall time it arrived."""
 
@@ -54,15 +42,18 @@ class States(Node):
     def all_locked(self, after_s=0.0, restarted=()):
         """Every section's newest state, received after ``after_s``, says locked.
 
-        A ``restarted`` section's must come from its new process, whose count of
-        answered samples started again (a state of the old one can still be
-        taken after ``after_s``: the probe takes what is queued when it spins).
+        A ``restarted`` section's must come from its new process: it has answered
+        fewer samples than the chip published since the old process's last state
+        before ``after_s`` (the old one answered every sample from 0; a state of
+        the old one can still be taken after ``after_s``, and the probe may hear
+        the new one only after it has answered many).
         """
         for section, log in self.states.items():
             if not (log and log[-1][0] > after_s and log[-1][1].locked):
                 return False
-            answered = [m.samples_answered for _, m in log]
-            if section in restarted and not any(b < a for a, b in zip(answered, answered[1:])):
+            newest = log[-1][1]
+            old = max((m.sample for t, m in log if t <= after_s), default=0)
+            if section in restarted and newest.samples_answered > newest.sample - old:
                 return False
         return True
 
@@ -119,6 +110,5 @@ def test_a_killed_controller_process_is_restarted_and_the_mesh_stays_locked(
         during = [m for t, m in probe.states[section] if killed_at <= t <= relocked_at]
         assert during and all(m.locked for m in during), (
             section, [(m.sample, m.error) for m in during if not m.locked][:5])
-    _report_rate(probe, killed_at, relocked_at)
     for section in killed:   # each resumed from what the chip held on its heater
         assert re.search(rf'\[mesh\.{section}\]: resuming from [0-9.e-]+ W', text), section
