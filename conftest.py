@@ -231,7 +231,8 @@ def _apply_ros_test_environment() -> int:
     os.environ['ROS_DOMAIN_ID'] = str(domain_id)
     # Caller settings that would widen discovery or conflict with the profile.
     for name in ('ROS_LOCALHOST_ONLY', 'ROS_STATIC_PEERS', 'ROS_DISCOVERY_SERVER',
-                 'ROS_SUPER_CLIENT', 'FASTDDS_DEFAULT_PROFILES_FILE', 'PHOTONIC_GRAPH_ID'):
+                 'ROS_SUPER_CLIENT', 'FASTDDS_DEFAULT_PROFILES_FILE', 'PHOTONIC_GRAPH_ID',
+                 'PHOTONIC_SHARED_MEMORY'):
         os.environ.pop(name, None)
     os.environ['FASTRTPS_DEFAULT_PROFILES_FILE'] = str(FASTDDS_PROFILE)
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'SYSTEM_DEFAULT'

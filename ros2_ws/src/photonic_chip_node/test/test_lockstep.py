@@ -48,14 +48,14 @@ def test_a_section_is_held_once_silent_for_hold_after_silence_s():
         book.published(sample)
         book.command('a', book.sample)
         clock.now += 1.0
-        assert book.timed_out() == ()        # b silent 1, 2, 3 s at the timeouts: held at 3
+        assert book.timed_out() == ()        # b silent for 1 s, 2 s, then 1 s again:
         if sample == 1:
             book.command('b', sample - 1)    # a late answer ends the silence too
     assert book.holding == set()
     book.published(3)
     book.command('a', book.sample)
     clock.now += 1.9
-    assert book.timed_out() == ()
+    assert book.timed_out() == ()              # 2.9 s since sample 2 went out
     clock.now += 0.1
     assert book.timed_out() == ('b',)
     assert book.complete() and book.holding == {'b'}

@@ -21,6 +21,9 @@ from photonic_ros import names
 from rclpy.clock import Clock, ClockType
 
 POLL_S = 0.2
+# The chip's response writer drops a response once it has waited 2 s (the profile's
+# max_blocking_time) for the client's reader to match: ask again after this long.
+RESEND_S = 3.0
 
 
 def _poll(node: Any, check: Callable[[float], bool]) -> list[tuple[Callable, Any]]:
@@ -61,11 +64,11 @@ def after_chip_voltage(node: Any, heater_id: str, timeout_s: float,
                        ) -> list[tuple[Callable, Any]]:
     """Ask the chip for ``heater_id``'s voltage; ``then(volts)``, or ``then(None)`` in time.
 
-    None also when the chip has published no sample yet: its initial voltage
-    is then no command to resume from.
+    Asked again every RESEND_S without an answer. None also when the chip has
+    published no sample yet: its initial voltage is then no command to resume from.
     """
     client = node.create_client(GetHeaterVoltages, names.GET_HEATER_VOLTAGES)
-    state: dict[str, Any] = {'future': None, 'done': False}
+    state: dict[str, Any] = {'future': None, 'sent_s': 0.0, 'done': False}
 
     def finish(volts: Optional[float], why: str = '') -> None:
         if not state['done']:
@@ -90,8 +93,12 @@ def after_chip_voltage(node: Any, heater_id: str, timeout_s: float,
             finish(None, f'{names.GET_HEATER_VOLTAGES} gave nothing within {timeout_s:g} s '
                    '(startup_timeout_s)')
             return True
-        if state['future'] is None and client.service_is_ready():
+        unanswered = state['future'] is not None and waited - state['sent_s'] >= RESEND_S
+        if (state['future'] is None or unanswered) and client.service_is_ready():
+            if unanswered:   # a read: asking again is harmless
+                client.remove_pending_request(state['future'])
             state['future'] = client.call_async(GetHeaterVoltages.Request(heater_ids=[heater_id]))
             state['future'].add_done_callback(on_answer)
+            state['sent_s'] = waited
         return False
     return [(node.destroy_client, client)] + _poll(node, check)
