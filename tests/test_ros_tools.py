@@ -227,7 +227,8 @@ def test_param_list_get_set_and_a_refused_read_only_set(graph):
         ['param', 'set', '/mesh/mzi_c0_r0_phi', 'target_pr', '2.0'],
         ['param', 'set', '/mesh/mzi_c0_r0_phi', 'nominal_dt_s', '1e-3'],   # YAML 1.2 float
         ['param', 'set', '/mesh/mzi_c0_r0_phi', 'no_such', '1'])
-    assert {'  section_id', '  target_pr', '  lock_average'} <= set(names.out.splitlines())
+    assert {'  section_id', '  target_pr', '  lock_average'} <= set(names.out.splitlines()), \
+        names
     assert chip.out == 'String value is: paper\n', chip
     assert accepted.code == 0 and accepted.out == 'Set parameter successful\n', accepted
     assert_error(read_only, 1, 'section_id', 'read-only')
