@@ -320,7 +320,7 @@ def test_fastdds_profile_keeps_traffic_local_and_sizes_the_shm_ports(fastdds_shm
 
 
 @pytest.mark.ros
-def test_a_tools_profile_has_no_shared_memory_and_stays_local(fastdds_shm_cleanup):
+def test_a_udp_only_profile_has_no_shared_memory_and_stays_local(fastdds_shm_cleanup):
     from photonic_ros.middleware import configure_process
     env = dict(os.environ)
     configure_process(env, shared_memory=False)

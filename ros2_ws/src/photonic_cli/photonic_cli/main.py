@@ -345,8 +345,7 @@ def main(argv: list[str] | None = None) -> None:
     args = build_parser().parse_args(argv)
     try:
         if args.command not in ('up', 'mvm', 'run'):   # up joins its own graph, run a node's
-            # A tool lives for seconds: UDP only, no shared-memory port to inherit.
-            configure_process(shared_memory=False)
+            configure_process()
     except ValueError as error:
         print(f'photonic: error: {GRAPH_ID_ENV}: {error}', file=sys.stderr)
         sys.exit(2)

@@ -10,13 +10,10 @@ before its first participant (``configure_process``): the nodes' entry
 points and the ``photonic`` tools do; ``photonic up`` sets it for its
 processes. Without it a process stays in the domain's default partition.
 
-Short-lived tools and restarted processes use no shared memory
-(``shared_memory=False``, or ``PHOTONIC_SHARED_MEMORY=0``): a process that
-takes the participant id of one that just ended gets its shared-memory port
-too, and a long-lived writer may go on writing into its predecessor's port
-(Fast DDS issues 5053, 5469). 37 ``photonic topic echo --once`` in a row
-here: 7 waited 5-8 s for a message over shared memory, none over UDP (3.5 s
-at most).
+A restarted process uses no shared memory (``shared_memory=False``, or
+``PHOTONIC_SHARED_MEMORY=0``): a process that takes the participant id of
+one that just ended gets its shared-memory port too, and a long-lived writer
+may go on writing into its predecessor's port (Fast DDS issues 5053, 5469).
 
 Both are a Fast DDS XML profile derived from the one in force
 (``FASTRTPS_DEFAULT_PROFILES_FILE``), so they work on the wheel route and on
