@@ -21,9 +21,16 @@ _READ_ONLY_SERVICES = ('list_parameters', 'get_parameters', 'get_state',
                        'get_available_transitions')
 # The labels of lifecycle_msgs' transitions a user requests (the node's own list).
 TRANSITION_LABELS = ('configure', 'activate', 'deactivate', 'cleanup', 'shutdown')
-# How long a node's list of services must stay the same, without the one
-# wanted, before a call gives up on it.
+# How long, at least, a node's list of services must stay the same, without
+# the one wanted, before a call gives up on it.
 NODE_SETTLED_S = 1.0
+# The services rclpy and rclcpp create together for each kind (of a node).
+SERVICE_FAMILIES = {
+    'parameter': ('describe_parameters', 'get_parameter_types', 'get_parameters',
+                  'list_parameters', 'set_parameters', 'set_parameters_atomically'),
+    'lifecycle': ('change_state', 'get_available_states', 'get_available_transitions',
+                  'get_state', 'get_transition_graph'),
+}
 
 
 @cli_command
@@ -74,28 +81,37 @@ def _node_missing(session: Session, node: str, services: str, timeout_s: float) 
     return message
 
 
-def _node_lacks(session: Session, node: str, service: str, services: str
-                ) -> Callable[[], str | None]:
-    """Poll for proof that ``node`` has no ``service``: its other services, unchanged a while.
+def _node_lacks(session: Session, node: str, services: str) -> Callable[[], str | None]:
+    """Poll for proof that ``node`` has no ``services`` services (a kind of SERVICE_FAMILIES).
 
-    Endpoints reach the graph one by one, so one list without the service
-    proves nothing; ``NODE_SETTLED_S`` of the same list without it does
-    (``ros2 lifecycle get`` on a plain node answers at once too).
+    Endpoints reach the graph one by one, and on a busy machine with pauses
+    of seconds, so one list without the service proves nothing. Proof is a
+    list with none of the kind's services, unchanged for ``NODE_SETTLED_S``
+    or for as long as the node took to appear, whichever is longer; for
+    ``lifecycle`` the list must also hold all parameter services (a plain
+    node's own, so the node's services have arrived). ``ros2 lifecycle get``
+    on a plain node answers at once too.
     """
     from rclpy.node import NodeNameNonExistentError
     namespace, _, base = node.rpartition('/')
-    seen: list[Any] = [None, 0.0]
+    family = {f'{node}/{name}' for name in SERVICE_FAMILIES[services]}
+    needed = ({f'{node}/{name}' for name in SERVICE_FAMILIES['parameter']}
+              if services == 'lifecycle' else set())
+    seen: list[Any] = [None, 0.0, None]  # the list, since when, when the node appeared
 
     def lacks() -> str | None:
         try:
-            names = sorted(name for name, _ in session.node.get_service_names_and_types_by_node(
-                base, namespace or '/'))
+            names = {name for name, _ in session.node.get_service_names_and_types_by_node(
+                base, namespace or '/')}
         except NodeNameNonExistentError:
-            names = []
+            names = set()
         now = time.monotonic()
         if names != seen[0]:
-            seen[:] = [names, now]
-        if names and service not in names and now - seen[1] >= NODE_SETTLED_S:
+            seen[:2] = [names, now]
+        if names and seen[2] is None:
+            seen[2] = now
+        settled_s = max(NODE_SETTLED_S, (seen[2] or now) - session.start)
+        if names and not names & family and needed <= names and now - seen[1] >= settled_s:
             return f'node {node} has no {services} services'
         return None
     return lacks
@@ -110,7 +126,7 @@ def _node_call(session: Session, args: argparse.Namespace, kind: str, service: s
     return session.call(service_type, name, request, args.timeout,
                         _node_missing(session, node, kind, args.timeout),
                         read_only=service in _READ_ONLY_SERVICES,
-                        refused=_node_lacks(session, node, name, kind))
+                        refused=_node_lacks(session, node, kind))
 
 
 @cli_command
