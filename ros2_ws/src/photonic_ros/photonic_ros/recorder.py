@@ -33,6 +33,9 @@ from .runner import init, make_executor, spin_until_stopped, StopFlag
 
 _SPIN_SLICE_S = 0.1
 PROGRESS_PERIOD_S = 0.02
+# A graph pass over a 16x16 graph's endpoints took a third of the recorder's time:
+# while no new topic appears, the wait between passes doubles up to this.
+DISCOVERY_MAX_S = 8.0
 STALL_WARNING_S = 10.0
 _STAMP = {b'\x00\x00': struct.Struct('>iI'), b'\x00\x01': struct.Struct('<iI')}  # CDR BE/LE
 
@@ -58,8 +61,10 @@ class Recorder(Node):
     """
     Record topics to a new bag, like ``ros2 bag record`` (rosbag2's QoS rules).
 
-    Topics are discovered every ``discovery_period_s`` with
-    ``get_topic_names_and_types``: ``topics`` (absolute names; None means
+    Topics are discovered with ``get_topic_names_and_types`` every
+    ``discovery_period_s`` while any is new or waits for a publisher, else at
+    doubling waits up to ``discovery_max_s`` (a topic's new publishers need no
+    pass: its subscription matches them): ``topics`` (absolute names; None means
     every topic), minus those matching the ``exclude`` regex (``re.search``)
     and hidden ones (a name part starting with ``_``) unless
     ``include_hidden``. A topic is subscribed once it has publishers, with the
@@ -84,7 +89,8 @@ class Recorder(Node):
     def __init__(self, directory: Union[str, Path], *, node_name: str = 'bag_recorder',
                  topics: Optional[Sequence[str]] = None, exclude: Optional[str] = None,
                  first: Sequence[str] = (), last: Sequence[str] = (),
-                 discovery_period_s: float = 0.5, depth: int = 1000,
+                 discovery_period_s: float = 0.5, discovery_max_s: float = DISCOVERY_MAX_S,
+                 depth: int = 1000,
                  include_hidden: bool = False, chunk_size: int = DEFAULT_CHUNK_SIZE,
                  flush_period_s: float = DEFAULT_FLUSH_PERIOD_S,
                  progress_topics: Sequence[str] = (), progress_to: Optional[str] = None,
@@ -106,6 +112,11 @@ class Recorder(Node):
         self._skipped: set[str] = set()
         self.gaps = SampleGaps()  # per-sample topics: a lost message is said, not silent
         self.get_logger().info(f'recording to {self._writer.directory}')
+        self._discovery = (discovery_period_s, max(discovery_period_s, discovery_max_s))
+        self._discovery_wait = discovery_period_s
+        self._next_discovery = 0.0
+        self._unpublished: dict[str, float] = {}  # topic -> first seen without a publisher
+        self.discovery_passes = 0
         self._timer = self.create_timer(discovery_period_s, self._on_timer)
         self._latest: dict[str, int] = {}  # progress topic -> newest stamp written (ns)
         self._progress = set(progress_topics)
@@ -153,7 +164,12 @@ class Recorder(Node):
         super().destroy_node()
 
     def _on_timer(self) -> None:
-        self._discover()
+        now = time.monotonic()
+        if now >= self._next_discovery:
+            period, longest = self._discovery
+            busy = self._discover()
+            self._discovery_wait = period if busy else min(2 * self._discovery_wait, longest)
+            self._next_discovery = now + self._discovery_wait - period / 2  # timer jitter
         self._writer.flush_if_due()
 
     def _wants(self, topic: str) -> bool:
@@ -165,17 +181,27 @@ class Recorder(Node):
             return False
         return self._include_hidden or not _is_hidden(topic)
 
-    def _discover(self) -> None:
+    def _discover(self) -> bool:
+        """Subscribe what is new; return whether to look again soon.
+
+        Soon: a topic was subscribed, ``last`` topics still wait, or a topic
+        without a publisher was first seen less than the longest wait ago
+        (one that never gets one, such as a subscription nobody feeds, does
+        not keep the passes frequent).
+        """
         if self._writer.closed:
-            return
+            return False
+        self.discovery_passes += 1
+        before = len(self._recording)
         deferred = []
+        now = time.monotonic()
         for topic, types in self.get_topic_names_and_types():
             if not self._wants(topic):
                 continue
             if topic in self._last:
                 deferred.append((topic, types))
-            else:
-                self._subscribe(topic, types)
+            elif not self._subscribe(topic, types):
+                self._unpublished.setdefault(topic, now)
         if self._first_done:
             for topic, types in deferred:
                 self._subscribe(topic, types)
@@ -184,15 +210,20 @@ class Recorder(Node):
         self._first_done = self._first_done or all(
             topic in self._recording and self._recording[topic].get_publisher_count() > 0
             for topic in self._first)
+        fresh = any(now - self._unpublished[t] < self._discovery[1]
+                    for t in self._unpublished if t not in self._recording)
+        return (len(self._recording) > before or fresh
+                or any(t not in self._recording for t, _ in deferred))
 
     def _skip(self, topic: str, reason: str) -> None:
         self._skipped.add(topic)
         self.get_logger().warning(f'not recording {topic}: {reason}')
 
-    def _subscribe(self, topic: str, types: list[str]) -> None:
+    def _subscribe(self, topic: str, types: list[str]) -> bool:
+        """Subscribe to (or skip) ``topic``; False while it has no publisher to offer QoS."""
         publishers = self.get_publishers_info_by_topic(topic)
         if not publishers:
-            return  # only subscribers so far: wait for a publisher's offer
+            return False
         if len(types) > 1:
             self.get_logger().warning(f'{topic} has several types {types}; recording '
                                       f'{types[0]}')
@@ -204,7 +235,7 @@ class Recorder(Node):
                                    type_hash=str(publishers[0].topic_type_hash))
         except BagError as error:
             self._skip(topic, str(error))
-            return
+            return True
         reliable = [p.reliability == ReliabilityPolicy.RELIABLE for p in offered]
         latched = [p.durability == DurabilityPolicy.TRANSIENT_LOCAL for p in offered]
         if any(reliable) and not all(reliable):
@@ -229,6 +260,7 @@ class Recorder(Node):
             self._on_message(topic, data, stamped, counted),
             qos, raw=True)
         self.get_logger().info(f'recording {topic} ({type_name})')
+        return True
 
     def _on_message(self, topic: str, data: bytes, stamped: bool, counted: bool) -> None:
         received = time.time_ns()

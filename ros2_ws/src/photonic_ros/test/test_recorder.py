@@ -269,6 +269,35 @@ def test_recorder_subscribes_last_topics_after_every_first_topic(ros_context, sp
         source.destroy_node()
 
 
+def test_recorder_looks_for_new_topics_less_often_while_none_come(ros_context, spin_until,
+                                                                  tmp_path):
+    source = Node('bag_backoff_source', context=ros_context)
+    source.create_publisher(String, '/bag_backoff/a', qos.TELEMETRY)
+    period, longest = 0.05, 0.8
+    recorder = Recorder(tmp_path / 'backoff', node_name='bag_backoff_recorder',
+                        context=ros_context, topics=['/bag_backoff/a', '/bag_backoff/b'],
+                        discovery_period_s=period, discovery_max_s=longest)
+    executor = make_executor('events', ros_context)
+    executor.add_node(source)
+    executor.add_node(recorder)
+    try:
+        assert spin_until(executor, lambda: recorder.recorded_topics == ['/bag_backoff/a'], 15.0)
+        passes, start = recorder.discovery_passes, time.monotonic()
+        assert spin_until(executor, lambda: recorder.discovery_passes >= passes + 4, 15.0)
+        # Waits of 0.05, 0.1, 0.2 and 0.4 s (each up to period / 2 early), not 4 x 0.05 s.
+        assert time.monotonic() - start >= 0.75 - 4 * period / 2
+        assert recorder._discovery_wait == longest
+        source.create_publisher(String, '/bag_backoff/b', qos.TELEMETRY)
+        assert spin_until(executor, lambda: len(recorder.recorded_topics) == 2, 15.0), \
+            recorder.recorded_topics
+        assert recorder._discovery_wait == period   # something new: look again soon
+    finally:
+        recorder.close()
+        executor.shutdown()
+        recorder.destroy_node()
+        source.destroy_node()
+
+
 def test_sigkilled_writer_leaves_a_bag_that_recover_makes_whole(tmp_path):
     directory = tmp_path / 'killed'
     process = subprocess.Popen([sys.executable, '-c', WRITER_CHILD, str(directory)],
