@@ -60,10 +60,6 @@ def run(n_modes: int, profile: str, folder: Path, timeout_s: float,
                                                 refine_passes=refine_passes)
     if profile == 'ideal':
         config['controllers']['parameters']['lock_average'] = 1
-    if n_modes >= 16:
-        # The recorder falls behind a 16x16 graph on 2 cores and the writers then drop
-        # what it has not received: the chip waits for it instead (~1 sample/s).
-        config['chip']['recorder_window'] = 20
     path = folder / f'mesh{n_modes}_{profile}_{seeds[0]}.yaml'
     path.write_text(yaml.safe_dump(config, sort_keys=False))
     report = folder / f'mesh{n_modes}_{profile}_{seeds[0]}.json'

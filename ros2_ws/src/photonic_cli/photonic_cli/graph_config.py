@@ -10,6 +10,8 @@ Pure Python (no rclpy), so it is tested on its own. A config looks like::
       profile_overrides:       # optional: the profile's parameters changed, by name
         heater_time_constant_s: 1.0e-3
       clock_mode: lockstep     # lockstep | realtime
+      recorder_window: 20      # lockstep: samples the chip may be ahead of the recorder
+                               # (the default when the orchestrator records; 0: off)
     controllers:
       mode: hosted             # hosted: few processes | processes: one per section
       per_process: 64          # hosted: at most this many sections per process
@@ -67,6 +69,9 @@ CONTROLLER_MODES = ('hosted', 'processes')
 DEFAULT_PER_PROCESS = 64
 DEFAULT_RESTARTS = 3
 DISCOVERY_MODES = ('auto', 'localhost', 'server')
+# A recording lockstep chip's default recorder_window (samples): ~350 messages a
+# sample of a 16x16 graph, 20 of them well inside the 8192-message port queues.
+RECORDER_WINDOW = 20
 # DESIGN.md: localhost discovery saw at most 32 processes per domain.
 LOCALHOST_PROCESS_LIMIT = 30
 _TOP_KEYS = {'chip', 'controllers', 'program', 'discovery', 'discovery_port', 'graph_id',
@@ -199,8 +204,7 @@ class GraphConfig:
                   'topology': self.structure.layout.topology}
         if self.lockstep and self.orchestrator is not None:
             # The orchestrator's monitor and recorder get the section's states from sample 0.
-            record = self.orchestrator.parameters.get('record', True)
-            params['wait_for_observers'] = 1 + bool(record)
+            params['wait_for_observers'] = 1 + self.records
             if 'startup_timeout_s' in self.chip:
                 params['startup_timeout_s'] = float(self.chip['startup_timeout_s'])
         # The heaters' datasheet figures (not each heater's own): the lag for the
@@ -217,9 +221,19 @@ class GraphConfig:
         params['autostart'] = True
         return params
 
+    @property
+    def records(self) -> bool:
+        """True when the orchestrator records the run (its ``record``, default on)."""
+        return (self.orchestrator is not None
+                and bool(self.orchestrator.parameters.get('record', True)))
+
     def chip_parameters(self) -> dict[str, Any]:
         """Every parameter of the chip node."""
         params = dict(self.chip)
+        if self.lockstep and self.records:
+            # Paced by the recorder unless the config says otherwise: a 16x16 chip ahead of
+            # it overflowed the shared-memory queues; repairs and timeouts then cost samples.
+            params.setdefault('recorder_window', RECORDER_WINDOW)
         if self.input_vector is not None:
             params['input_vector_real'] = [float(np.real(v)) for v in self.input_vector]
             params['input_vector_imag'] = [float(np.imag(v)) for v in self.input_vector]

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import yaml
 
-from photonic_cli.graph_config import ConfigError, load_config, parse_config
+from photonic_cli.graph_config import ConfigError, load_config, parse_config, RECORDER_WINDOW
 from photonic_mesh.closed_loop import plan_for_unitary
 from photonic_mesh.profiles import apply_overrides, get_profile
 
@@ -112,6 +112,20 @@ def test_controllers_wait_for_the_orchestrators_state_readers(orchestrator, cloc
     document['controllers'] = {'parameters': {'wait_for_observers': 0}}
     assert parse_config(document).section_parameters('mzi_c0_r0_phi').get(
         'wait_for_observers', 0) == 0
+
+
+@pytest.mark.parametrize('orchestrator, clock, chip, expected', [
+    ({}, 'lockstep', {}, RECORDER_WINDOW),                          # recorded: paced
+    ({}, 'lockstep', {'recorder_window': 0}, 0),                    # the config's own
+    ({}, 'lockstep', {'recorder_window': 5}, 5),
+    ({'parameters': {'record': False}}, 'lockstep', {}, None),      # nothing to wait for
+    (None, 'lockstep', {}, None),
+    ({}, 'realtime', {}, None)])
+def test_a_recorded_lockstep_chip_is_paced_by_its_recorder(orchestrator, clock, chip, expected):
+    document = {'chip': {'chip': 'mesh', 'n_modes': 2, 'clock_mode': clock, **chip}}
+    if orchestrator is not None:
+        document['orchestrator'] = orchestrator
+    assert parse_config(document).chip_parameters().get('recorder_window') == expected
 
 
 def test_processes_mode_past_thirty_processes_uses_the_discovery_server():
