@@ -18,7 +18,7 @@ import sys
 import threading
 
 import rclpy
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.executors import ExternalShutdownException
 from photonic_ros import names
 from photonic_ros.runner import init, make_executor, spin_until_stopped, StopFlag
 
@@ -33,7 +33,7 @@ SHUTDOWN_LIMIT_S = RECORDER_CLOSE_S + 15.0
 
 def spin_orchestrator(node: Orchestrator, stop: StopFlag) -> None:
     """Spin the orchestrator and its monitor until ``stop``."""
-    executor = MultiThreadedExecutor(num_threads=4)
+    executor = make_executor('multi')
     executor.add_node(node)
     node.attach(executor)
     events = make_executor('events')

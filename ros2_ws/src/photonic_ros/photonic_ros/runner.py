@@ -27,7 +27,8 @@ import time
 from typing import Any, Callable, Sequence
 
 import rclpy
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor, \
+    SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
@@ -60,14 +61,34 @@ class StopFlag:
         self.stop = True
 
 
-def make_executor(kind: str = 'events', context: rclpy.context.Context | None = None):
-    """Create an executor: ``events`` (rclpy.experimental.EventsExecutor) or ``single``."""
+class _DistinctTasks(list):
+    """A list that holds each task once (``MultiThreadedExecutor._futures``)."""
+
+    def append(self, task: Any) -> None:
+        if task not in self:
+            super().append(task)
+
+
+def make_executor(kind: str = 'events', context: rclpy.context.Context | None = None,
+                  num_threads: int = 4):
+    """Create an executor: ``events`` (rclpy.experimental.EventsExecutor), ``single``, ``multi``.
+
+    ``multi`` is rclpy's MultiThreadedExecutor, less a leak: rclpy 7.1 appends
+    a coroutine task to its list of futures at every wake while the task
+    awaits, and walks the list at every spin. The orchestrator's goals await
+    for minutes while a timer wakes it 50 times a second: the list grew by
+    thousands a minute and its walk took a third of a core.
+    """
     if kind == 'events':
         from rclpy.experimental import EventsExecutor
         return EventsExecutor(context=context)
     if kind == 'single':
         return SingleThreadedExecutor(context=context)
-    raise ValueError(f'unknown executor {kind!r}: allowed are events, single')
+    if kind == 'multi':
+        executor = MultiThreadedExecutor(num_threads=num_threads, context=context)
+        executor._futures = _DistinctTasks()
+        return executor
+    raise ValueError(f'unknown executor {kind!r}: allowed are events, single, multi')
 
 
 def spin_until_stopped(executor: Any, context: rclpy.context.Context | None = None,

@@ -1,4 +1,4 @@
-"""runner: a stop is bounded even when a node's teardown hangs."""
+"""runner: a stop is bounded even when a node's teardown hangs; the executors it makes."""
 
 import signal
 import subprocess
@@ -6,6 +6,10 @@ import sys
 import time
 
 import pytest
+from rclpy.node import Node
+from rclpy.task import Future
+
+from photonic_ros import runner
 
 pytestmark = pytest.mark.ros
 
@@ -60,3 +64,37 @@ def test_a_hung_teardown_ends_with_every_threads_stack_after_the_shutdown_limit(
     assert process.returncode == 1, text
     assert 'Timeout (0:00:02)!' in text and 'in destroy_node' in text, text
     assert 2.0 <= elapsed < 15.0
+
+
+def test_the_multi_threaded_executor_holds_an_awaiting_task_once(ros_context):
+    node = Node('runner_awaiting', context=ros_context)
+    executor = runner.make_executor('multi', ros_context)
+    executor.add_node(node)
+    node.create_timer(0.005, lambda: None)   # wakes the executor, as the deadline timer does
+    never, failed = Future(), Future()
+
+    async def awaiting():
+        await never
+
+    async def failing():
+        await failed
+        raise RuntimeError('the task failed')
+
+    executor.create_task(awaiting())
+    executor.create_task(failing())
+    try:
+        deadline = time.monotonic() + 0.5
+        while time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.1)
+        # The two tasks and callbacks still running (one a thread); rclpy's own list
+        # gained an entry for each task at every wake (~400 here).
+        assert len(executor._futures) <= 2 + 4
+        failed.set_result(None)
+        with pytest.raises(RuntimeError, match='the task failed'):  # errors still surface
+            deadline = time.monotonic() + 10.0
+            while time.monotonic() < deadline:
+                executor.spin_once(timeout_sec=0.1)
+    finally:
+        never.cancel()
+        executor.shutdown()
+        node.destroy_node()
