@@ -352,8 +352,15 @@ def main(args: Optional[list[str]] = None) -> None:
     stop.install()
     recorder = executor = None
 
+    checked = [0.0]
+
     def parent_gone() -> bool:
-        gone = options.exit_with_parent and os.getppid() != parent
+        # Asked after every callback: look (a system call) twice a second at most.
+        now = time.monotonic()
+        if not options.exit_with_parent or now - checked[0] < 0.5:
+            return False
+        checked[0] = now
+        gone = os.getppid() != parent
         if gone:
             recorder.get_logger().warning('the parent process is gone: closing the bag')
         return gone

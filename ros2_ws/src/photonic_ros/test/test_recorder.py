@@ -13,6 +13,7 @@ import time
 import warnings
 
 import pytest
+from mcap.reader import make_reader
 from rclpy.node import Node
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy)
 from rosgraph_msgs.msg import Clock
@@ -197,6 +198,48 @@ def test_recorder_process_refuses_an_existing_directory(tmp_path):
     assert done.returncode == 2
     assert f'recorder: error: {existing} already exists' in done.stderr
     assert list(existing.iterdir()) == []
+
+
+PARENT_OF_RECORDER = """
+import pathlib, subprocess, sys, time
+directory = pathlib.Path(sys.argv[1])
+child = subprocess.Popen([sys.executable, '-m', 'photonic_ros.recorder', str(directory),
+                          '--exit-with-parent'], stdout=subprocess.DEVNULL,
+                         stderr=subprocess.DEVNULL)
+print(child.pid, flush=True)
+deadline = time.monotonic() + 60.0
+while not (directory / 'metadata.yaml').exists() and time.monotonic() < deadline:
+    time.sleep(0.05)
+"""
+
+
+def _alive(pid):
+    """Return whether ``pid`` runs (a zombie has ended)."""
+    try:
+        with open(f'/proc/{pid}/stat') as stat:
+            return stat.read().rsplit(')', 1)[1].split()[0] != 'Z'
+    except OSError:
+        return False
+
+
+def test_recorder_process_closes_its_bag_when_its_parent_is_gone(tmp_path):
+    directory = tmp_path / 'orphan'
+    # A parent that starts the recorder, prints its pid and exits once the bag is open.
+    parent = subprocess.run([sys.executable, '-c', PARENT_OF_RECORDER, str(directory)],
+                            capture_output=True, text=True, timeout=120)
+    assert parent.returncode == 0, parent.stderr
+    pid = int(parent.stdout)
+    try:
+        deadline = time.monotonic() + 60.0
+        while _alive(pid) and time.monotonic() < deadline:
+            time.sleep(0.1)   # not our child: no wait() for it
+        assert not _alive(pid), 'the recorder outlived its parent by 60 s'
+    finally:
+        if _alive(pid):
+            os.kill(pid, signal.SIGKILL)
+    [bag] = directory.glob('*.mcap')
+    with open(bag, 'rb') as stream:
+        assert make_reader(stream).get_summary() is not None   # closed, not cut off
 
 
 # --- (c) a SIGKILLed writer, recovered ---------------------------------------------------

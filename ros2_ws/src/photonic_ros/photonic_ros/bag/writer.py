@@ -76,7 +76,7 @@ class BagWriter:
         self._opened_ns = time.time_ns()
         self._first_ns: Optional[int] = None
         self._last_ns: Optional[int] = None
-        self._on_disk: list[TopicRecord] = []
+        self._on_disk: dict[str, int] = {}  # topic -> messages in the file's closed chunks
         self._on_disk_span = (self._opened_ns, self._opened_ns)
         self._pending_bytes = 0
         self._pending_messages = 0
@@ -228,15 +228,17 @@ class BagWriter:
         return record
 
     def _mark_on_disk(self) -> None:
-        # Snapshot: what metadata.yaml may claim is in the file.
-        self._on_disk = [TopicRecord(**vars(topic)) for topic in self._topics.values()]
+        # Snapshot (counts only: it runs at every chunk): what metadata.yaml may claim.
+        self._on_disk = {name: topic.count for name, topic in self._topics.items()}
         if self._first_ns is not None and self._last_ns is not None:
             self._on_disk_span = (self._first_ns, self._last_ns)
 
     def _metadata(self) -> dict[str, Any]:
-        count = sum(topic.count for topic in self._on_disk)
+        on_disk = [TopicRecord(**{**vars(self._topics[name]), 'count': count})
+                   for name, count in self._on_disk.items()]
+        count = sum(self._on_disk.values())
         first, last = self._on_disk_span
-        return bag_metadata(self._on_disk, [(self.path.name, first, last, count)],
+        return bag_metadata(on_disk, [(self.path.name, first, last, count)],
                             self._custom_data)
 
     def _write_metadata(self) -> None:
@@ -244,7 +246,7 @@ class BagWriter:
         write_metadata(self.directory, self._metadata())
         self._metadata_written = time.monotonic()
         self._metadata_stale = False
-        # At most a tenth of the time on it: a 16x16 graph's metadata (topics with
+        # At most a twentieth of the time on it: a 16x16 graph's metadata (topics with
         # ~260 publishers' QoS each) took most of the recorder's thread once a second.
         self._metadata_period_s = max(self._flush_period_s,
-                                      10.0 * (self._metadata_written - start))
+                                      20.0 * (self._metadata_written - start))
