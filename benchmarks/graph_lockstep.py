@@ -32,6 +32,7 @@ from photonic_mesh.structure import make_structure
 from photonic_ros import names, qos
 from photonic_cli.processes import free_port
 from photonic_ros.runner import make_executor
+from section_controller_node.parameters import parameter_table
 
 from rclpy_floor import ticks_per_second as floor_ticks_per_second
 from report import write_report
@@ -44,6 +45,9 @@ discovery: {discovery}
 program: {{unitary: haar, seed: 1}}
 """
 FIRST_TICK = 100
+# The graph's pattern as the controllers run it: a state every state_every samples.
+STATE_EVERY = next(default for name, default, _ in parameter_table('')
+                   if name == 'state_every')
 DEADLINE_S = 900.0
 _CLOCK_TICKS = os.sysconf('SC_CLK_TCK')
 
@@ -189,7 +193,7 @@ def main() -> None:
     sizes = [int(s) for s in args.sizes.split(',')]
     # The floors, then the hosted graphs, then one process per section: after a run
     # on the discovery server, a new participant of this process found nothing more.
-    floors = {n: (floor_ticks_per_second('graph', n, args.ticks),
+    floors = {n: (floor_ticks_per_second('graph', n, args.ticks, STATE_EVERY),
                   floor_ticks_per_second('shared', n, args.ticks)) for n in sizes}
     hosted_runs = {n: graph_run(n, 'hosted', args.ticks) for n in sizes}
     process_runs = {n: graph_run(n, 'processes', args.ticks) for n in sizes if n in separate}
@@ -210,11 +214,13 @@ def main() -> None:
                  ['N', 'sections', 'hosted', 'one process per section', 'graph-pattern floor',
                   'shared-topic floor', 'hosted / shared', 'start s', 'CPU us / section tick',
                   'MB / section'], rows, data=data,
-                 notes=['hosted: the chip in one process, every controller in a second one '
-                        '(EventsExecutor). Floors (rclpy_floor.py): K responder nodes in one '
-                        'process, a stepper in another, no physics or control. Start: launch '
-                        'of photonic up to sample 0. CPU and memory: the whole process tree '
-                        'of photonic up, over the timed ticks.'])
+                 notes=['hosted: the chip in one process, the controllers in processes of up '
+                        'to 64 sections (per_process; EventsExecutor). Floors (rclpy_floor.py): '
+                        'K responder nodes in one process, a stepper in another, no physics or '
+                        f'control; the graph pattern with a state every {STATE_EVERY} samples, '
+                        'as the controllers publish them. Start: launch of photonic up to '
+                        'sample 0. CPU and memory: the whole process tree of photonic up, over '
+                        'the timed ticks.'])
 
 
 if __name__ == '__main__':

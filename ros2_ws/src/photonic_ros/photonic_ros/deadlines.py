@@ -25,7 +25,9 @@ from rclpy.node import Node
 from rclpy.task import Future
 
 # How often the node's one timer looks for expired deadlines: the lateness of a timeout.
-CHECK_PERIOD_S = 0.02
+# Each tick wakes the executor, and a MultiThreadedExecutor then rebuilds its wait set
+# over every entity (the 16x16 orchestrator's ~1000 clients: a few ms each time).
+CHECK_PERIOD_S = 0.1
 
 
 class DeadlineQueue:
