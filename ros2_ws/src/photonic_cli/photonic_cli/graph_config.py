@@ -69,8 +69,8 @@ CONTROLLER_MODES = ('hosted', 'processes')
 DEFAULT_PER_PROCESS = 64
 DEFAULT_RESTARTS = 3
 DISCOVERY_MODES = ('auto', 'localhost', 'server')
-# A recording lockstep chip's default recorder_window (samples): ~350 messages a
-# sample of a 16x16 graph, 20 of them well inside the 8192-message port queues.
+# A recording lockstep chip's default recorder_window (samples): far inside the
+# writers' 1000-sample histories (qos.LOCKSTEP), so the recorder never misses one.
 RECORDER_WINDOW = 20
 # DESIGN.md: localhost discovery saw at most 32 processes per domain.
 LOCALHOST_PROCESS_LIMIT = 30

@@ -76,8 +76,9 @@ def make_executor(kind: str = 'events', context: rclpy.context.Context | None = 
     ``multi`` is rclpy's MultiThreadedExecutor, less a leak: rclpy 7.1 appends
     a coroutine task to its list of futures at every wake while the task
     awaits, and walks the list at every spin. The orchestrator's goals await
-    for minutes while a timer wakes it 50 times a second: the list grew by
-    thousands a minute and its walk took a third of a core.
+    for minutes while timers and answers wake it: the list grew without bound
+    (its main thread, 2.5 min into a 16x16 run: 31 % of a core before, 23 %
+    after).
     """
     if kind == 'events':
         from rclpy.experimental import EventsExecutor

@@ -8,6 +8,7 @@ plus at most one torn record, ``recovery.recover`` makes a finished bag.
 
 from __future__ import annotations
 
+from dataclasses import replace
 import os
 from pathlib import Path
 import struct
@@ -234,7 +235,7 @@ class BagWriter:
             self._on_disk_span = (self._first_ns, self._last_ns)
 
     def _metadata(self) -> dict[str, Any]:
-        on_disk = [TopicRecord(**{**vars(self._topics[name]), 'count': count})
+        on_disk = [replace(self._topics[name], count=count)
                    for name, count in self._on_disk.items()]
         count = sum(self._on_disk.values())
         first, last = self._on_disk_span
