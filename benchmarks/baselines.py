@@ -20,7 +20,8 @@ from dataclasses import asdict
 
 import numpy as np
 
-from photonic_mesh.baselines.comparison import MethodRun, run_closed_loop, run_lut, run_optimiser
+from photonic_mesh.baselines.comparison import (MethodRun, MVM_INPUTS, run_closed_loop, run_lut,
+                                                run_optimiser)
 from photonic_mesh.profiles import NoiseProfile
 
 from options import add_name_option, add_profile_options, profile_from, seed_range
@@ -49,7 +50,14 @@ def _row(runs: list[MethodRun], crosstalk: float) -> list[object]:
             f'{min(r.fidelity_programmed for r in runs):.6f}',
             f'{min(r.fidelity_drifted for r in runs):.6f}',
             f'{min(r.fidelity_reprogrammed for r in runs):.6f}',
+            *(_worst_bits([getattr(r, field) for r in runs])
+              for field in ('bits_programmed', 'bits_drifted', 'bits_reprogrammed')),
             '-' if first.locked is None else f'{sum(bool(r.locked) for r in runs)}/{len(runs)}']
+
+
+def _worst_bits(bits: list[tuple[float, float]]) -> str:
+    """Return the fewest power and phase bits over the seeds, as 'power / phase'."""
+    return f'{min(b[0] for b in bits):.2f} / {min(b[1] for b in bits):.2f}'
 
 
 def _goal_notes(results: dict[tuple[str, int, float], list[MethodRun]],
@@ -126,13 +134,17 @@ def main() -> None:
         f'{seeds[0]}-{seeds[-1]})',
         ['method', 'N', 'crosstalk', 'samples', 'own samples', 'program samples',
          're-program samples', 'program wall s', 'worst fidelity programmed',
-         f'worst after {args.drift_s:g} s', 'worst after re-programming', 'locked'], rows,
+         f'worst after {args.drift_s:g} s', 'worst after re-programming',
+         'MVM bits programmed (power / phase)', f'MVM bits after {args.drift_s:g} s',
+         'MVM bits re-programmed', 'locked'], rows,
         notes=[f'drift: every heater held {args.drift_s:g} s as the method left it, then a '
                f'{args.temperature_step_k:g} K step of the whole chip; the closed loop re-locks '
                'column by column from there, the table has nothing to re-read, the '
                'optimiser runs again',
                'fidelity: ground truth, output phases free (no method programs the output '
                'screen here); worst over the seeds',
+               f'MVM bits: Eq. 5 on {MVM_INPUTS} seeded random inputs, from the ground truth '
+               'with the output phases that maximise the fidelity; the fewest over the seeds',
                'samples: bring-up (shared), the table or the dark reading, programming and '
                're-programming; program wall s: simulation time on this machine',
                'global optimiser: from the table, least squares on the matrix measured with '

@@ -113,3 +113,21 @@ def mvm_errors(expected: ArrayLike, measured_power_ratios: ArrayLike,
     power_errors = np.atleast_2d(measured_power_ratios) - ratios
     phase_errors = wrap_phase(np.atleast_2d(measured_relative_phases) - chi)
     return MvmErrors(power_errors.ravel(), phase_errors.ravel())
+
+
+def mvm_errors_free_output_phases(target: ArrayLike, actual: ArrayLike,
+                                  inputs: ArrayLike) -> MvmErrors:
+    """Errors of ``actual``'s products against ``target``'s, output phases free.
+
+    ``inputs`` holds one input vector per row. ``actual`` first gets the
+    output phases that maximise the fidelity (``fidelity_free_output_phases``:
+    ``D_mm = exp(-i arg (V U^H)_mm)``), as a chip whose output screen is left
+    out would be read; power ratios do not depend on them, relative phases do.
+    """
+    u = np.asarray(target, dtype=complex)
+    v = np.asarray(actual, dtype=complex)
+    phased = np.exp(-1j * np.angle(np.diag(v @ u.conj().T)))[:, None] * v
+    x = np.atleast_2d(np.asarray(inputs, dtype=complex))
+    y = x @ phased.T
+    ratios = np.abs(y) ** 2 / np.sum(np.abs(y) ** 2, axis=1, keepdims=True)
+    return mvm_errors(x @ u.T, ratios, np.angle(y[:, :-1]) - np.angle(y[:, 1:]))

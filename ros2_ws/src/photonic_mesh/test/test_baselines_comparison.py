@@ -24,6 +24,12 @@ def test_the_closed_loop_re_locks_after_the_drift_and_the_table_cannot():
     assert table.reprogram_samples == 0 and table.fidelity_reprogrammed == table.fidelity_drifted
     assert closed.samples == (closed.bring_up_samples + closed.calibration_samples
                               + closed.program_samples + closed.reprogram_samples)
+    # The products follow the fidelity: the drift costs bits, the re-lock wins them back.
+    for power_bits, phase_bits in (closed.bits_programmed, closed.bits_reprogrammed,
+                                   table.bits_programmed):
+        assert power_bits > 6 and phase_bits > 5
+    assert closed.bits_drifted[1] < closed.bits_programmed[1]
+    assert table.bits_reprogrammed == table.bits_drifted
 
 
 def test_hold_drifts_by_the_profile_s_random_walk_whatever_the_step():

@@ -4,10 +4,11 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 import numpy as np
 from photonic_mesh.metrics import (accuracy, fidelity, fidelity_free_output_phases,
-                                   mvm_errors, precision, resolution_bits, rms_error,
-                                   wrap_phase)
+                                   mvm_errors, mvm_errors_free_output_phases, precision,
+                                   resolution_bits, rms_error, wrap_phase)
 from photonic_mesh.mzi import mzi_transfer, receiver_chi
 import pytest
+from scipy.linalg import expm
 from scipy.optimize import minimize_scalar
 from scipy.stats import unitary_group
 
@@ -279,3 +280,24 @@ def test_mvm_errors_accept_a_single_vector():
     errors = mvm_errors(output, [0.6836 + 1e-3, 1 - 0.6836 - 1e-3], [0.218 * np.pi])
     np.testing.assert_allclose(errors.power_errors, [1e-3, -1e-3], atol=1e-4)
     assert abs(errors.phase_errors[0]) < 1e-3
+
+
+def test_products_with_free_output_phases_ignore_them_and_see_the_rest():
+    rng = np.random.default_rng(31)
+    target = unitary_group.rvs(6, random_state=31)
+    inputs = rng.normal(size=(8, 6)) + 1j * rng.normal(size=(8, 6))
+    screen = np.diag(np.exp(1j * rng.uniform(-np.pi, np.pi, 6)))
+    exact = mvm_errors_free_output_phases(target, screen @ target, inputs)
+    assert np.max(np.abs(exact.power_errors)) < 1e-12
+    assert np.max(np.abs(exact.phase_errors)) < 1e-12
+    # A small error of the mesh itself is seen, whatever the output phases.
+    off = expm(1j * 1e-2 * _hermitian(rng, 6)) @ target
+    seen = mvm_errors_free_output_phases(target, screen @ off, inputs)
+    assert seen.power_bits == pytest.approx(mvm_errors_free_output_phases(
+        target, off, inputs).power_bits)
+    assert 4 < seen.phase_bits < 12 and 4 < seen.power_bits < 14
+
+
+def _hermitian(rng, n):
+    a = rng.normal(size=(n, n)) + 1j * rng.normal(size=(n, n))
+    return (a + a.conj().T) / 2

@@ -9,7 +9,9 @@ by ``temperature_step_k``. The closed loop then re-locks from where it is,
 as it would in use; the look-up table has nothing to re-read; the global
 optimiser runs again from where it was, at its cost in samples. Fidelity is
 the ground truth's with output phases free: no method here programs
-the output screen. Ground truth is read for these figures only.
+the output screen; so are the products' power and phase bits (Eq. 5, on
+``MVM_INPUTS`` seeded random inputs). Ground truth is read for these
+figures only.
 """
 
 from __future__ import annotations
@@ -26,7 +28,7 @@ from ..characterisation import characterise_mesh
 from ..chip import Chip
 from ..closed_loop import ClosedLoop, acquire_by_columns, controller_config
 from ..correction import PassiveModel, phases_for
-from ..metrics import fidelity_free_output_phases
+from ..metrics import fidelity_free_output_phases, mvm_errors_free_output_phases
 from ..profiles import NoiseProfile
 from .lut import calibrate_lut, lut_powers, program_lut
 from .optimiser import MatrixMeter, optimise_heaters
@@ -34,6 +36,8 @@ from .optimiser import MatrixMeter, optimise_heaters
 DT_S = 1e-3
 # The loops' dark-current reading before they run (ClosedLoop's default).
 DARK_SAMPLES = 16
+# Random input vectors of the products, as photonic mvm's default.
+MVM_INPUTS = 8
 
 
 @dataclass(frozen=True)
@@ -54,6 +58,10 @@ class MethodRun:
     fidelity_reprogrammed: float
     # Whether both locks settled (the closed loop); None for a method with no lock.
     locked: bool | None
+    # The products' (power, phase) bits programmed, drifted and re-programmed.
+    bits_programmed: tuple[float, float]
+    bits_drifted: tuple[float, float]
+    bits_reprogrammed: tuple[float, float]
 
     @property
     def samples(self) -> int:
@@ -72,39 +80,68 @@ def hold(chip: Chip, voltages: ArrayLike, seconds: float, temperature_step_k: fl
     chip.step(volts, DT_S)
 
 
-def _setting(n_modes: int, profile: NoiseProfile, seed: int
-             ) -> tuple[Chip, PassiveModel, NDArray[np.complex128], int, np.random.Generator]:
-    """Return the seeded chip, its bring-up's model, the target, the bring-up's samples, an rng."""
-    chip_seed, bring_up_seed, method_seed = np.random.SeedSequence(seed).spawn(3)
+@dataclass(frozen=True)
+class _Setting:
+    """A seeded chip, its bring-up's model and samples, the target, the products' inputs."""
+
+    chip: Chip
+    model: PassiveModel
+    target: NDArray[np.complex128]
+    bring_up: int
+    inputs: NDArray[np.complex128]
+    rng: np.random.Generator
+
+    def figures(self) -> tuple[float, tuple[float, float]]:
+        """Fidelity and (power, phase) bits of the products, output phases free."""
+        actual = self.chip.truth().unitary
+        errors = mvm_errors_free_output_phases(self.target, actual, self.inputs)
+        return (fidelity_free_output_phases(self.target, actual),
+                (errors.power_bits, errors.phase_bits))
+
+
+def _setting(n_modes: int, profile: NoiseProfile, seed: int) -> _Setting:
+    """Return the seeded chip and bring-up, the target, the inputs and the method's rng."""
+    chip_seed, bring_up_seed, method_seed, input_seed = np.random.SeedSequence(seed).spawn(4)
     chip = Chip.mesh(n_modes, 'clements', profile, np.random.default_rng(chip_seed))
     found = characterise_mesh(chip, np.random.default_rng(bring_up_seed))
-    return (chip, found.model, unitary_group.rvs(n_modes, random_state=seed), found.ticks,
-            np.random.default_rng(method_seed))
+    draw = np.random.default_rng(input_seed).normal(size=(2, MVM_INPUTS, n_modes))
+    inputs = draw[0] + 1j * draw[1]
+    inputs /= np.linalg.norm(inputs, axis=1, keepdims=True)
+    target = unitary_group.rvs(n_modes, random_state=seed)
+    return _Setting(chip, found.model, target, found.ticks, inputs,
+                    np.random.default_rng(method_seed))
 
 
-def _fidelity(chip: Chip, target: NDArray[np.complex128]) -> float:
-    return fidelity_free_output_phases(target, chip.truth().unitary)
+def _run(name: str, seed: int, setting: _Setting, samples: tuple[int, int, int],
+         wall_s: float, measured: list[tuple[float, tuple[float, float]]],
+         locked: bool | None) -> MethodRun:
+    """Make the MethodRun of the samples (calibration, program, re-program), three figures."""
+    (programmed, bits), (drifted, drifted_bits), (again, again_bits) = measured
+    return MethodRun(name, setting.chip.layout.n_modes, seed, setting.bring_up, *samples,
+                     wall_s, programmed, drifted, again, locked, bits, drifted_bits, again_bits)
 
 
 def run_closed_loop(n_modes: int, profile: NoiseProfile, seed: int, drift_s: float = 3600.0,
                     temperature_step_k: float = 1.0, law: str = 'sine',
                     acquisition: ColumnAcquisition = ColumnAcquisition()) -> MethodRun:
     """Lock column by column from random heaters; hold and drift; re-lock from there."""
-    chip, model, target, bring_up, rng = _setting(n_modes, profile, seed)
+    setting = _setting(n_modes, profile, seed)
+    chip = setting.chip
     start = time.perf_counter()
-    plans = column_plans(phases_for(target, chip.layout.topology, model), model)
+    plans = column_plans(phases_for(setting.target, chip.layout.topology, setting.model),
+                         setting.model)
     config = controller_config(profile, law=law)
     loop = ClosedLoop(chip, acquisition.loop_config(config), dark_samples=DARK_SAMPLES, dt=DT_S)
-    loop.set_powers(rng.uniform(0.0, config.p_max_w, len(chip.sections)))
+    loop.set_powers(setting.rng.uniform(0.0, config.p_max_w, len(chip.sections)))
     first = acquire_by_columns(loop, plans, acquisition)
     wall = time.perf_counter() - start
-    programmed = _fidelity(chip, target)
+    measured = [setting.figures()]
     hold(chip, loop.voltages, drift_s, temperature_step_k)
-    drifted = _fidelity(chip, target)
+    measured.append(setting.figures())
     again = acquire_by_columns(loop, plans, acquisition)
-    return MethodRun('closed loop', n_modes, seed, bring_up, DARK_SAMPLES, first.ticks,
-                     again.ticks, wall, programmed, drifted, _fidelity(chip, target),
-                     first.locked and again.locked)
+    measured.append(setting.figures())
+    return _run('closed loop', seed, setting, (DARK_SAMPLES, first.ticks, again.ticks), wall,
+                measured, first.locked and again.locked)
 
 
 def run_lut(n_modes: int, profile: NoiseProfile, seed: int, drift_s: float = 3600.0,
@@ -113,18 +150,18 @@ def run_lut(n_modes: int, profile: NoiseProfile, seed: int, drift_s: float = 360
 
     ``crosstalk=False``: a table of each heater alone, blind to its neighbours' heat.
     """
-    chip, model, target, bring_up, _ = _setting(n_modes, profile, seed)
-    calibration = calibrate_lut(chip, model, dt=DT_S, crosstalk=crosstalk)
+    setting = _setting(n_modes, profile, seed)
+    chip = setting.chip
+    calibration = calibrate_lut(chip, setting.model, dt=DT_S, crosstalk=crosstalk)
     start = time.perf_counter()
-    volts, program = program_lut(chip, calibration,
-                                 phases_for(target, chip.layout.topology, model), DT_S)
+    volts, program = program_lut(
+        chip, calibration, phases_for(setting.target, chip.layout.topology, setting.model), DT_S)
     wall = time.perf_counter() - start
-    programmed = _fidelity(chip, target)
+    measured = [setting.figures()]
     hold(chip, volts, drift_s, temperature_step_k)
-    drifted = _fidelity(chip, target)
+    measured += [setting.figures()] * 2   # nothing to re-program
     name = 'look-up table' if crosstalk else 'look-up table, crosstalk ignored'
-    return MethodRun(name, n_modes, seed, bring_up, calibration.ticks, program, 0,
-                     wall, programmed, drifted, drifted, None)
+    return _run(name, seed, setting, (calibration.ticks, program, 0), wall, measured, None)
 
 
 def run_optimiser(n_modes: int, profile: NoiseProfile, seed: int, drift_s: float = 3600.0,
@@ -133,20 +170,22 @@ def run_optimiser(n_modes: int, profile: NoiseProfile, seed: int, drift_s: float
 
     The table's sweeps and the meter's dark reading are its calibration samples.
     """
-    chip, model, target, bring_up, rng = _setting(n_modes, profile, seed)
-    calibration = calibrate_lut(chip, model, dt=DT_S)
-    meter = MatrixMeter(chip, rng, dt=DT_S, dark_samples=DARK_SAMPLES)
+    setting = _setting(n_modes, profile, seed)
+    chip, target = setting.chip, setting.target
+    calibration = calibrate_lut(chip, setting.model, dt=DT_S)
+    meter = MatrixMeter(chip, setting.rng, dt=DT_S, dark_samples=DARK_SAMPLES)
     start = time.perf_counter()
-    powers = lut_powers(calibration, phases_for(target, chip.layout.topology, model),
+    powers = lut_powers(calibration, phases_for(target, chip.layout.topology, setting.model),
                         len(chip.heaters))
     first = optimise_heaters(chip, target, powers, calibration.table.heaters, meter,
                              max_iterations)
     wall = time.perf_counter() - start
-    programmed = _fidelity(chip, target)
+    measured = [setting.figures()]
     hold(chip, first.voltages, drift_s, temperature_step_k)
-    drifted = _fidelity(chip, target)
+    measured.append(setting.figures())
     again = optimise_heaters(chip, target, first.powers_w, calibration.table.heaters, meter,
                              max_iterations)
-    return MethodRun('global optimiser', n_modes, seed, bring_up,
-                     calibration.ticks + DARK_SAMPLES, first.ticks, again.ticks, wall,
-                     programmed, drifted, _fidelity(chip, target), None)
+    measured.append(setting.figures())
+    return _run('global optimiser', seed, setting,
+                (calibration.ticks + DARK_SAMPLES, first.ticks, again.ticks), wall, measured,
+                None)
