@@ -36,7 +36,7 @@ from .optimiser import MatrixMeter, optimise_heaters
 DT_S = 1e-3
 # The loops' dark-current reading before they run (ClosedLoop's default).
 DARK_SAMPLES = 16
-# Random input vectors of the products, as photonic mvm's default.
+# Random input vectors of the products, as benchmarks/orchestrator_mvm.py applies.
 MVM_INPUTS = 8
 
 
