@@ -83,19 +83,19 @@ def run_simulated(n_modes: int, profile: str, seeds: tuple[int, int] = (2, 4),
     import numpy as np
     from photonic_cli.experiment import summary
     from photonic_mesh.chip import Chip
+    from photonic_mesh.mvm import random_inputs
     from photonic_mesh.profiles import get_profile
     from mvm_orchestrator.simulated import run_experiment
     from scipy.stats import unitary_group
 
     chip = Chip.mesh(n_modes, 'clements', get_profile(profile), np.random.default_rng(seeds[0]))
     target = unitary_group.rvs(n_modes, random_state=seeds[1])
-    rng = np.random.default_rng(seeds[1])   # as the config's random inputs
-    vectors = rng.standard_normal((8, n_modes)) + 1j * rng.standard_normal((8, n_modes))
+    vectors = random_inputs(8, n_modes, np.random.default_rng(seeds[1]))   # as the config's
     from mvm_orchestrator.errors import OrchestratorError
     start = time.monotonic()
     try:
         result = run_experiment(
-            chip, target, [v / np.linalg.norm(v) for v in vectors],
+            chip, target, list(vectors),
             {'seed': seeds[1], 'acquisition': acquisition, 'refine_passes': refine_passes},
             bring_up=(3, 25, 4) if characterise else None,
             lock_average=1 if profile == 'ideal' else 10)

@@ -118,16 +118,13 @@ class OrchestratorConfig:
 
     def input_vectors(self, n_modes: int) -> list[np.ndarray]:
         """Return the inputs of the products: the paper's nine vectors or seeded random ones."""
-        from photonic_mesh.mvm import generator_vector, PAPER_MVM_INPUTS
+        from photonic_mesh.mvm import generator_vector, PAPER_MVM_INPUTS, random_inputs
         if self.inputs == 'paper':
             if n_modes != 2:
                 raise ConfigError('orchestrator.inputs paper are 2-mode vectors; the chip has '
                                   f'{n_modes} modes')
             return [generator_vector(pr, slope) for pr, slope in PAPER_MVM_INPUTS]
-        rng = np.random.default_rng(self.seed)
-        vectors = rng.standard_normal((self.n_inputs, n_modes)) + \
-            1j * rng.standard_normal((self.n_inputs, n_modes))
-        return [v / np.linalg.norm(v) for v in vectors]
+        return list(random_inputs(self.n_inputs, n_modes, np.random.default_rng(self.seed)))
 
 
 @dataclass(frozen=True)

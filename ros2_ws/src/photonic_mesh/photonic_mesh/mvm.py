@@ -85,6 +85,12 @@ def generator_setting(vector: ArrayLike, atol: float = 1e-6) -> tuple[float, int
                      f'got {chi:.6f} rad')
 
 
+def random_inputs(count: int, n_modes: int, rng: np.random.Generator) -> ComplexArray:
+    """Return ``count`` random input vectors (rows) of unit norm: complex Gaussian directions."""
+    vectors = rng.standard_normal((count, n_modes)) + 1j * rng.standard_normal((count, n_modes))
+    return np.array([v / np.linalg.norm(v) for v in vectors])
+
+
 def expected_output(unitary: ArrayLike, vector: ArrayLike) -> ComplexArray:
     """``U x`` for a unit-norm ``x``."""
     u = np.asarray(unitary, dtype=complex)

@@ -11,7 +11,8 @@ from photonic_mesh.metrics import fidelity, fidelity_free_output_phases
 from photonic_mesh.mvm import (circular_mean, estimated_unitary, expected_output,
                                generator_setting, generator_vector, known_receiver_chi,
                                output_vector, PAPER_MVM_INPUTS, phases_from_prs,
-                               power_ratios, product_result, receiver_amplitudes,
+                               power_ratios, product_result, random_inputs,
+                               receiver_amplitudes,
                                receiver_offsets, relative_phases, screen_setpoints,
                                with_output_phases, flat_input, phase_bias)
 from photonic_mesh.mzi import mzi_transfer
@@ -191,3 +192,11 @@ def test_phase_bias_is_the_screen_move_that_best_aligns_the_measured_matrix() ->
     moved = np.diag(np.exp(1j * np.concatenate([[0.0], np.cumsum(bias)]))) @ realised
     assert np.allclose(phase_bias(u, moved, probes, relative_phases((probes @ moved.T).T).T), 0,
                        atol=1e-12)
+
+
+def test_random_inputs_are_seeded_unit_vectors():
+    inputs = random_inputs(8, 5, np.random.default_rng(3))
+    assert inputs.shape == (8, 5) and inputs.dtype == complex
+    assert np.allclose(np.linalg.norm(inputs, axis=1), 1.0)
+    assert np.array_equal(inputs, random_inputs(8, 5, np.random.default_rng(3)))
+    assert not np.allclose(inputs[0], inputs[1])

@@ -29,6 +29,7 @@ from ..chip import Chip
 from ..closed_loop import ClosedLoop, acquire_by_columns, controller_config
 from ..correction import PassiveModel, phases_for
 from ..metrics import fidelity_free_output_phases, mvm_errors_free_output_phases
+from ..mvm import random_inputs
 from ..profiles import NoiseProfile
 from .lut import calibrate_lut, lut_powers, program_lut
 from .optimiser import MatrixMeter, optimise_heaters
@@ -104,9 +105,7 @@ def _setting(n_modes: int, profile: NoiseProfile, seed: int) -> _Setting:
     chip_seed, bring_up_seed, method_seed, input_seed = np.random.SeedSequence(seed).spawn(4)
     chip = Chip.mesh(n_modes, 'clements', profile, np.random.default_rng(chip_seed))
     found = characterise_mesh(chip, np.random.default_rng(bring_up_seed))
-    draw = np.random.default_rng(input_seed).normal(size=(2, MVM_INPUTS, n_modes))
-    inputs = draw[0] + 1j * draw[1]
-    inputs /= np.linalg.norm(inputs, axis=1, keepdims=True)
+    inputs = random_inputs(MVM_INPUTS, n_modes, np.random.default_rng(input_seed))
     target = unitary_group.rvs(n_modes, random_state=seed)
     return _Setting(chip, found.model, target, found.ticks, inputs,
                     np.random.default_rng(method_seed))
