@@ -53,8 +53,9 @@ def test_two_graphs_on_one_domain_never_see_each_other(tmp_path, ros_context):
             heard = _tool('topic', 'echo', names.GROUND_TRUTH, '--once', '--timeout', '5',
                           graph_id='labA')
         assert 'sample:' in heard, heard
-        outside = _tool('topic', 'echo', names.GROUND_TRUTH, '--once', '--timeout', '5')
-        assert f'no message on {names.GROUND_TRUTH} within 5 s' in outside, outside
+        # The outside tool first discovers the topic (over 5 s under load), then hears none.
+        outside = _tool('topic', 'echo', names.GROUND_TRUTH, '--once', '--timeout', '20')
+        assert f'no message on {names.GROUND_TRUTH} within 20 s' in outside, outside
         # A node outside both graphs writes 20 V to a heater of A: nothing hears it.
         stray = Node('stray_writer', context=ros_context)
         try:
