@@ -38,6 +38,9 @@ FloatArray = NDArray[np.float64]
 # An input counts as lit when its mean is this many times its point-to-point
 # scatter (``_clearly_lit``).
 LIT_SCATTER_RATIO = 10.0
+# A pass's estimate this many robust sigmas from its site's median is dropped
+# (``robust_mean``).
+OUTLIER_SIGMAS = 8.0
 
 
 @dataclass(frozen=True)
@@ -236,8 +239,8 @@ class Characteriser:
         self.sweep = np.linspace(0.0, 1.25 * self.period, points)
         self.eta0 = 2 * np.pi / self.period
         self.powers = np.zeros(len(structure.heaters))
-        # Weighted sums of each estimate and of its weights ('w_' + its key).
-        self.sums: dict[str, FloatArray] = {}
+        # Each estimate's values and weights, one row per pass that made it.
+        self.estimates: dict[str, tuple[list[FloatArray], list[FloatArray]]] = {}
 
     def procedure(self, passes: int = 3) -> Procedure:
         """Every step of the bring-up; returns the ``Characterisation``."""
@@ -264,14 +267,26 @@ class Characteriser:
     def _add(self, group: NDArray[np.int64], **estimates: tuple[FloatArray, FloatArray]) -> None:
         n_sites = len(self.layout.sites)
         for key, (value, weight) in estimates.items():
-            for name, amount in ((key, weight * value), ('w_' + key, weight)):
-                self.sums.setdefault(name, np.zeros(n_sites))[group] += amount
+            values, weights = self.estimates.setdefault(key, ([], []))
+            row, row_weight = np.zeros(n_sites), np.zeros(n_sites)
+            row[group], row_weight[group] = value, weight
+            values.append(row)
+            weights.append(row_weight)
 
     def mean(self, key: str, default: float) -> FloatArray:
-        """Weighted mean of one estimate over the passes (``default`` where never seen)."""
-        weight = self.sums.get('w_' + key, np.zeros(len(self.layout.sites)))
-        value = self.sums.get(key, np.zeros(len(self.layout.sites)))
-        return np.where(weight > 0, value / np.where(weight > 0, weight, 1.0), default)
+        """Robust weighted mean of one estimate over the passes (``default`` where never seen)."""
+        return self._combined(key, default)[0]
+
+    def weight(self, key: str) -> FloatArray:
+        """Return the weight each site's estimate kept (0 where never seen)."""
+        return self._combined(key, 0.0)[1]
+
+    def _combined(self, key: str, default: float) -> tuple[FloatArray, FloatArray]:
+        if key not in self.estimates:
+            n_sites = len(self.layout.sites)
+            return np.full(n_sites, default), np.zeros(n_sites)
+        values, weights = (np.array(rows) for rows in self.estimates[key])
+        return robust_mean(values, weights, default)
 
     def _start(self, vector: NDArray[np.complex128]) -> Generator[Step, FloatArray | None, None]:
         yield SetInput(vector)
@@ -385,10 +400,41 @@ class Characteriser:
         coupler = np.stack([e1, self.mean('e2', 0.0)], axis=1)
         gains = np.stack([self.mean('b', 1.0), np.ones(n_sites), 1.0 / self.mean('g', 1.0)],
                          axis=1)
-        zeros = np.zeros(n_sites)
-        return Characterisation(PassiveModel(self.layout, coupler, arms, gains),
-                                0, self.sums.get('w_q_up', zeros)
-                                + self.sums.get('w_q_low', zeros), self.sums.get('w_e2', zeros))
+        return Characterisation(PassiveModel(self.layout, coupler, arms, gains), 0,
+                                self.weight('q_up') + self.weight('q_low'), self.weight('e2'))
+
+
+def robust_mean(values: FloatArray, weights: FloatArray, default: float
+                ) -> tuple[FloatArray, FloatArray]:
+    """Weighted mean per site over passes (rows), without the passes that went wrong.
+
+    A pass can fail at one site and not show it in its weight (a random
+    input that left one of the site's inputs nearly dark: one 8 x 8 chip's
+    B2 gain came out 7.6 % low and its second coupler's error with the
+    wrong sign, against 0.2 % and 1-3 mrad in the other passes). So a value
+    is dropped whose distance from its site's weighted median, times the
+    square root of its share of the site's weight (weights go as inverse
+    variances), is more than ``OUTLIER_SIGMAS`` times that of a typical
+    value: 1.48 times the median over every site seen three times or more,
+    the medians themselves left out. Returns the means (``default`` where
+    never seen) and the weights kept.
+    """
+    seen = weights > 0
+    order = np.argsort(np.where(seen, values, np.inf), axis=0)
+    ranked = np.take_along_axis(np.where(seen, weights, 0.0), order, axis=0)
+    total = ranked.sum(axis=0)
+    at = np.argmax(np.cumsum(ranked, axis=0) >= total / 2, axis=0)
+    median = np.take_along_axis(values, np.take_along_axis(order, at[None], 0), 0)[0]
+    share = np.where(seen, weights, 0.0) / np.where(total > 0, total, 1.0)
+    spread = np.abs(values - median) * np.sqrt(share)
+    typical = seen & (seen.sum(axis=0) >= 3) & (spread > 0)
+    keep = seen
+    if typical.any():
+        keep = seen & ~(spread > OUTLIER_SIGMAS * 1.4826 * np.median(spread[typical]))
+    kept = np.where(keep, weights, 0.0)
+    total = kept.sum(axis=0)
+    mean = (kept * values).sum(axis=0) / np.where(total > 0, total, 1.0)
+    return np.where(total > 0, mean, default), total
 
 
 def _lit_and_leak(lit: FloatArray, dark: FloatArray) -> tuple[FloatArray, FloatArray]:
