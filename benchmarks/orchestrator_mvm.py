@@ -44,7 +44,7 @@ CONFIG = {
 
 def run(n_modes: int, profile: str, folder: Path, timeout_s: float,
         seeds: tuple[int, int] = (2, 4), characterise: bool = False,
-        acquisition: str = 'global', refine_passes: int = 0) -> dict:
+        acquisition: str = 'global', refine_passes: int = 1) -> dict:
     """Run ``photonic mvm`` on an N x N config; returns its report (or the failure).
 
     ``seeds`` are the chip's and the Haar target's.
@@ -78,7 +78,7 @@ def run(n_modes: int, profile: str, folder: Path, timeout_s: float,
 
 def run_simulated(n_modes: int, profile: str, seeds: tuple[int, int] = (2, 4),
                   characterise: bool = False, acquisition: str = 'global',
-                  refine_passes: int = 0) -> dict:
+                  refine_passes: int = 1) -> dict:
     """Run what ``run`` does on the core's chip without ROS; the same report keys."""
     import numpy as np
     from photonic_cli.experiment import summary
@@ -132,13 +132,16 @@ def main() -> None:
     parser.add_argument('--acquisition', choices=('global', 'columns'), default='global',
                         help="the orchestrator's acquisition: every loop at once, or one "
                              'column at a time first')
-    parser.add_argument('--refine-passes', type=int, default=0,
+    parser.add_argument('--refine-passes', type=int, default=None,
                         help="the orchestrator's refine_passes after the verify step "
-                             '(default 0)')
+                             "(default: the orchestrator's)")
     parser.add_argument('--simulated', action='store_true',
                         help="the orchestrator's procedures on the core's chip, without ROS")
     parser.add_argument('--json', type=Path, default=None, help='write every run here')
     args = parser.parse_args()
+    if args.refine_passes is None:
+        from mvm_orchestrator.parameters import parameter_table
+        args.refine_passes = next(d for name, d, _ in parameter_table() if name == 'refine_passes')
     pairs = [(2, 4)] if args.seeds is None else [(s, s) for s in args.seeds]
     rows, runs = [], []
     with tempfile.TemporaryDirectory(prefix='bench_mvm_') as tmp:

@@ -80,9 +80,10 @@ def parameter_table() -> list[tuple[str, Any, Any]]:
             "probes fitted (photonic_mesh.verify.ReceiverFit: the diodes' imbalance and the "
             "hybrid's quadrature error taken out) instead of Eq. 4's atan2, the offsets read "
             'again the same way; until the next program.')),
-        ('refine_passes', 0, descriptor(
-            'Refinement passes after the verify step of program: each re-plans the mesh for '
-            'the mismatch measured (photonic_mesh.correction.refined_target), re-locks and '
+        ('refine_passes', 1, descriptor(
+            'Refinement passes after the verify step of program: each fits the phases the mesh '
+            'really has to the matrix measured and moves every target so the loops bring it to '
+            'the planned phases (photonic_mesh.correction.offset_targets), re-locks and '
             'verifies again on new probes, and keeps it only if the fidelity measured rose; '
             '0: none (each pass costs a lock, the screen rounds and a verify).',
             int_range=(0, 10))),

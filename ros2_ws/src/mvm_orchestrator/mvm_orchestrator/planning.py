@@ -13,8 +13,8 @@ from typing import Any
 import numpy as np
 from photonic_mesh.acquisition import column_plans
 from photonic_mesh.structure import ChipStructure, GENERATOR_SECTION as PSI
-from photonic_mesh.correction import (fit_phases, PassiveModel, phases_for,
-                                      plan_device_targets)
+from photonic_mesh.correction import (offset_targets, PassiveModel, phases_for,
+                                      plan_device_targets, realised_phases)
 from photonic_mesh.mesh import decompose, MeshPhases
 from photonic_mesh.mvm import (estimated_unitary, generator_setting, generator_vector,
                                PAPER_CALIBRATION)
@@ -120,16 +120,19 @@ class Planner:
             return phases, plan_targets(phases, vector)
         return phases, plan_device_targets(phases, passive, vector)
 
-    def replan(self, target: np.ndarray, phases: MeshPhases, plan: ProgrammingPlan
-               ) -> tuple[MeshPhases, ProgrammingPlan]:
-        """Phases and targets for a refined ``target`` on the model ``plan`` used.
+    def offset(self, plan: ProgrammingPlan, columns: tuple[ProgrammingPlan, ...],
+               phases: MeshPhases, measured: np.ndarray
+               ) -> tuple[ProgrammingPlan, tuple[ProgrammingPlan, ...]]:
+        """Move ``plan``'s and ``columns``' targets so the mesh lands on ``phases``.
 
-        The fit starts from the phases in force and the calibration vector
-        stays, so every section's target moves only as far as the refinement.
+        ``measured`` is the matrix the verify step measured with them locked;
+        the phases the mesh really has are fitted to it on the model the
+        plan used (``correction.realised_phases``, ``offset_targets``).
         """
         model = self.planned_on or PassiveModel.ideal(self.structure.layout)
-        phases = fit_phases(target, model, phases.layout.topology, start=phases).phases
-        return phases, plan_device_targets(phases, model, plan.calibration_vector)
+        realised = realised_phases(measured, model, phases).phases
+        return (offset_targets(plan, model, phases, realised),
+                tuple(offset_targets(c, model, phases, realised) for c in columns))
 
     def column_plans(self, phases: MeshPhases) -> tuple[ProgrammingPlan, ...]:
         """Each column's plan on the model ``plan`` used; empty unless acquiring by columns."""

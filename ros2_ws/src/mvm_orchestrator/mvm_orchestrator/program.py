@@ -13,7 +13,6 @@ from typing import Callable, TYPE_CHECKING
 import numpy as np
 from photonic_interfaces.action import ProgramMesh
 from photonic_mesh.acquisition import ColumnAcquisition
-from photonic_mesh.correction import refined_target
 from photonic_mesh.mesh import MeshPhases
 from photonic_mesh.metrics import fidelity, fidelity_free_output_phases
 from photonic_mesh.programming import ProgrammingPlan
@@ -112,30 +111,30 @@ async def program_mesh(graph: GraphClient, planner: Planner, unitary: np.ndarray
 async def refine(graph: GraphClient, planner: Planner, programmed: Programmed,
                  probed: Probed, goal: object = None
                  ) -> tuple[Probed, tuple[float, ...], int]:
-    """Re-plan the mesh for the mismatch measured, ``refine_passes`` times at most.
+    """Move the targets for the mismatch measured, ``refine_passes`` times at most.
 
-    Each pass programs ``refined_target`` (the last target plus the target's
-    difference from the matrix measured), re-locks (the screen in rounds, as
-    ever) and verifies on new probes. A pass that does not raise the fidelity
-    measured (output phases free) is undone and ends the refinement, so noise
-    cannot make the mesh worse. Returns the measurement kept, every fidelity
-    measured and the passes kept; ``programmed`` holds the plan kept.
+    Each pass fits the phases the mesh really has to the matrix the last
+    verify step measured and moves every section's target so the loops take
+    the mesh from there to the planned phases (``Planner.offset``), re-locks
+    (the screen in rounds, as ever) and verifies on new probes. A pass that
+    does not raise the fidelity measured (output phases free) is undone and
+    ends the refinement, so noise cannot make the mesh worse. Returns the
+    measurement kept, every fidelity measured and the passes kept;
+    ``programmed`` holds the plan kept.
     """
     probes, samples = int(graph.param('verify_probes')), int(graph.param('verify_samples'))
-    unitary, target = programmed.unitary, programmed.unitary
     measured, kept = [probed.verification.fidelity], 0
     for draw in range(1, int(graph.param('refine_passes')) + 1):
-        target = refined_target(unitary, target, probed.verification.measured)
-        before = programmed.phases, programmed.plan, programmed.columns
-        phases, plan = planner.replan(target, programmed.phases, programmed.plan)
-        programmed.phases, programmed.plan = phases, plan
-        programmed.columns = planner.column_plans(phases)
+        before = programmed.plan, programmed.columns
+        programmed.plan, programmed.columns = planner.offset(
+            programmed.plan, programmed.columns, programmed.phases,
+            probed.verification.measured)
         programmed.screen = await relock(graph, programmed.plan, programmed.columns,
                                          programmed.screen, programmed.receiver_offsets, goal)
-        candidate = await verify_mesh(graph, unitary, probes, samples, goal, draw)
+        candidate = await verify_mesh(graph, programmed.unitary, probes, samples, goal, draw)
         measured.append(candidate.verification.fidelity)
         if measured[-1] <= max(measured[:-1]):
-            programmed.phases, programmed.plan, programmed.columns = before
+            programmed.plan, programmed.columns = before
             programmed.screen = await relock(graph, programmed.plan, programmed.columns,
                                              programmed.screen, programmed.receiver_offsets,
                                              goal)

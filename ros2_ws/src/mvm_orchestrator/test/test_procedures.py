@@ -12,6 +12,7 @@ from types import SimpleNamespace
 
 import numpy as np
 from photonic_mesh.chip import Chip
+from photonic_mesh.correction import model_unitary
 from photonic_mesh.structure import make_structure
 from photonic_mesh.metrics import fidelity_free_output_phases
 from photonic_mesh.profiles import IDEAL
@@ -308,18 +309,23 @@ def test_the_screens_refinement_takes_out_each_receivers_mean_phase_error():
     assert np.max(np.abs(after)) < np.max(np.abs(before)) / 5
 
 
-def _planned_without_arms(n: int, seed: int):
-    """Plan a noiseless chip for its couplers but not its arms' 0.3 dB imbalance."""
+def _planned_off_model(n: int, seed: int, unknown: str):
+    """Plan a noiseless chip on its truth but for its arms' 0.3 dB imbalance or its detectors.
+
+    ``unknown`` is 'arm_transmission' or 'detector_gain' (2 % spread): the
+    model the plan uses has them nominal.
+    """
     from dataclasses import replace
     from scipy.stats import unitary_group
-    chip = Chip.mesh(n, 'clements', IDEAL.with_changes(coupler_error_rad=0.03,
-                                                       arm_imbalance_db=0.3),
-                     np.random.default_rng(seed))
+    chip = Chip.mesh(n, 'clements', IDEAL.with_changes(
+        coupler_error_rad=0.03, arm_imbalance_db=0.3,
+        responsivity_spread=0.02 if unknown == 'detector_gain' else 0.0),
+        np.random.default_rng(seed))
     truth = chip.passive_truth()
-    couplers_only = replace(truth, arm_transmission=np.ones_like(truth.arm_transmission))
+    model = replace(truth, **{unknown: np.ones_like(getattr(truth, unknown))})
     target = unitary_group.rvs(n, random_state=seed)
     planner = Planner(chip.structure, 'mesh')
-    phases, plan = planner.plan(target, 'clements', 0, couplers_only)
+    phases, plan = planner.plan(target, 'clements', 0, model)
     return chip, target, planner, phases, plan
 
 
@@ -329,35 +335,34 @@ def _program(graph, planner, target, phases, plan):
                                     lambda: None))
 
 
-def test_refinement_replans_for_the_mismatch_measured_and_gains_fidelity():
-    """A refinement re-plans for what verify measured and comes as close as the losses allow.
+def test_refinement_brings_the_mesh_to_the_planned_phases():
+    """A refinement moves the targets for what verify measured, so the mesh lands on its plan.
 
-    Planned on a model without the arms' imbalance the mesh misses its target;
-    the best it can do is the fit on the true model (an oracle only the test has).
+    Planned on the true optics but nominal detectors, the loops lock the
+    mesh off its plan; refined, it realises what the planned phases do on the
+    true chip (an oracle only the test has).
     """
-    from photonic_mesh.correction import fit_phases
     results = {}
     for passes in (0, 2):
-        chip, target, planner, phases, plan = _planned_without_arms(4, 4)
+        chip, target, planner, phases, plan = _planned_off_model(4, 4, 'detector_gain')
         graph = SimulatedGraph(chip, {'refine_passes': passes}, lock_average=1)
         outcome = _program(graph, planner, target, phases, plan)
         truth = fidelity_free_output_phases(target, chip.truth().unitary)
         results[passes] = outcome, truth
+    planned = fidelity_free_output_phases(
+        target, model_unitary(chip.passive_truth(), phases.theta, phases.phi))
     (plain, plain_truth), (refined, refined_truth) = results[0], results[2]
-    assert plain.measured_fidelities == (pytest.approx(plain_truth, abs=1e-6),)
-    assert 1 - plain_truth > 1e-3                             # the error the test is about
+    assert planned - plain_truth > 2e-3                        # the error the test is about
     assert refined.refinements_kept >= 1
     assert list(refined.measured_fidelities[:2]) == sorted(refined.measured_fidelities[:2])
-    best = fit_phases(target, chip.passive_truth()).model_fidelity
-    assert best - refined_truth < 0.05 * (best - plain_truth)
-    assert refined.estimated_fidelity_free_output_phases == pytest.approx(refined_truth,
-                                                                          abs=1e-6)
+    assert abs(planned - refined_truth) < 0.02 * (planned - plain_truth)
     assert refined.programmed.plan is not plain.programmed.plan
+    assert refined.programmed.phases is phases                 # the plan's phases stay
 
 
 def test_a_refinement_that_measures_worse_is_undone(monkeypatch):
     import mvm_orchestrator.program as program
-    chip, target, planner, phases, plan = _planned_without_arms(4, 5)
+    chip, target, planner, phases, plan = _planned_off_model(4, 5, 'detector_gain')
     graph = SimulatedGraph(chip, {'refine_passes': 3}, lock_average=1)
     real_verify = program.verify_mesh
     calls = []
@@ -389,7 +394,7 @@ def test_the_screen_moves_from_its_reading_through_the_fitted_receivers():
     """
     from mvm_orchestrator.calibration import SCREEN_TOLERANCE_RAD
     from mvm_orchestrator.verification import verify_mesh
-    chip, target, planner, phases, plan = _planned_without_arms(4, 6)
+    chip, target, planner, phases, plan = _planned_off_model(4, 6, 'arm_transmission')
     chip = Chip.mesh(4, 'clements', chip.profile.with_changes(
         receiver_imbalance=0.05, receiver_quadrature_error_rad=0.15), np.random.default_rng(6))
     graph = SimulatedGraph(chip, {'fitted_receivers': True}, lock_average=1)

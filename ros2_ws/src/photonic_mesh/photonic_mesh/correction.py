@@ -18,7 +18,7 @@ One MZI of the model (``mesh.propagate``'s order) is
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -179,6 +179,32 @@ def fit_phases(unitary: ArrayLike, model: PassiveModel, topology: str = 'clement
         raise ValueError(f'start phases are for a {start.layout.n_modes}-mode '
                          f'{start.layout.topology} mesh, the target is a '
                          f'{target.shape[0]}-mode {topology} one')
+    return _fit(target, model, start, max_iterations)
+
+
+def realised_phases(measured: ArrayLike, model: PassiveModel, planned: MeshPhases,
+                    max_iterations: int = 50) -> PhaseFit:
+    """Fit the phases a mesh really has to a matrix measured on it (verify's), near ``planned``.
+
+    The measured matrix carries the output phases the chip cannot observe and
+    the losses; the fit takes them as ``fit_phases`` does, starting from the
+    planned phases with the output phases that align each measured row with
+    the model's at ``planned`` (from the plan's output phases the fit can
+    wander off: one 16 x 16 mesh ended hundreds of mrad from the truth).
+    """
+    matrix = np.asarray(measured, dtype=complex)
+    n = planned.layout.n_modes
+    if matrix.shape != (n, n) or not np.all(np.isfinite(matrix)):
+        raise ValueError(f'the measured matrix must be {n} x {n} finite numbers, got shape '
+                         f'{matrix.shape}')
+    expected = model_unitary(model, planned.theta, planned.phi)
+    delta = np.mod(-np.angle(np.sum(matrix * expected.conj(), axis=1)), 2 * np.pi)
+    start = MeshPhases(planned.layout, planned.theta, planned.phi, delta)
+    return _fit(matrix / np.linalg.norm(matrix) * np.sqrt(n), model, start, max_iterations)
+
+
+def _fit(target: ComplexArray, model: PassiveModel, start: MeshPhases,
+         max_iterations: int) -> PhaseFit:
     layout = start.layout
     n, n_sites = layout.n_modes, len(layout.sites)
     rows = layout.rows
@@ -243,26 +269,26 @@ def fit_phases(unitary: ArrayLike, model: PassiveModel, topology: str = 'clement
     return PhaseFit(phases, fid, int(result.nfev))
 
 
-def refined_target(unitary: ArrayLike, programmed: ArrayLike, measured: ArrayLike
-                   ) -> ComplexArray:
-    r"""Return the target to program next so the mesh realises ``unitary`` (a fixed-point step).
+def offset_targets(plan: ProgrammingPlan, model: PassiveModel, planned: MeshPhases,
+                   realised: MeshPhases) -> ProgrammingPlan:
+    """Return ``plan`` with every target moved so the loops take the mesh to ``planned``.
 
-    ``measured`` is what the mesh realised when ``programmed`` was its
-    target (the verify step's matrix, any output phases). Its error against
-    ``unitary`` comes mostly from the passive model's own error, which
-    barely changes with the target, so programming ``programmed + (U - M)``,
-    with ``M`` scaled to ``unitary``'s norm and its rows phased to it, takes
-    that error out; the nearest unitary (polar factor) is returned.
+    The loops locked ``plan``'s targets and the mesh landed at ``realised``
+    (``realised_phases``): the model reads each section off by a little (a
+    detector's gain, a coupler), and each column's loops then also take up
+    the error of the columns before it. Near the plan those offsets barely
+    change, so each target moves by the PR the model reads at ``planned``
+    minus the one it reads at ``realised``, on the plan's input vector
+    (clipped to [0, 1]); the slopes stay.
     """
-    u = check_unitary(unitary)
-    t = check_unitary(programmed)
-    m = np.asarray(measured, dtype=complex)
-    if m.shape != u.shape:
-        raise ValueError(f'measured matrix is {m.shape}, the target {u.shape}')
-    m = m / np.linalg.norm(m) * np.linalg.norm(u)
-    m = np.exp(-1j * np.angle(np.sum(m * u.conj(), axis=1)))[:, None] * m
-    left, _, right = np.linalg.svd(t + u - m)
-    return left @ right
+    reads = []
+    for phases in (planned, realised):
+        pr_b, pr_c = device_prs(phases, model, plan.calibration_vector)
+        reads.append(dict(zip(section_ids(phases), np.stack([pr_b, pr_c], axis=1).ravel())))
+    targets = tuple(replace(t, target_pr=float(np.clip(
+        t.target_pr + reads[0][t.section_id] - reads[1][t.section_id], 0.0, 1.0)))
+        for t in plan.targets)
+    return replace(plan, targets=targets)
 
 
 def phases_for(unitary: ArrayLike, topology: str, model: PassiveModel | None = None

@@ -8,9 +8,9 @@ from photonic_mesh.characterisation import characterise_mesh
 from photonic_mesh.chip import Chip
 from photonic_mesh.closed_loop import ClosedLoop, controller_config, plan_for_unitary
 from photonic_mesh.correction import PassiveModel, fit_phases, model_unitary, \
-    plan_device_targets, refined_target
-from photonic_mesh.mesh import decompose, mesh_layout, mesh_unitary
-from photonic_mesh.metrics import fidelity_free_output_phases
+    offset_targets, plan_device_targets, realised_phases
+from photonic_mesh.mesh import decompose, mesh_layout, mesh_unitary, MeshPhases
+from photonic_mesh.metrics import fidelity_free_output_phases, wrap_phase
 from photonic_mesh.profiles import IDEAL, PAPER
 from photonic_mesh.programming import plan_targets
 
@@ -59,25 +59,33 @@ def test_a_fit_started_from_nearby_phases_stays_near_them() -> None:
         fit_phases(target, model, start=decompose(unitary_group.rvs(4, random_state=1)))
 
 
-def test_one_refinement_step_takes_out_an_error_that_barely_depends_on_the_target() -> None:
-    # The mesh realises its target plus a fixed error, behind any output phases and loss.
-    rng = np.random.default_rng(6)
-    target = unitary_group.rvs(8, random_state=6)
-    error = 0.02 * (rng.standard_normal((8, 8)) + 1j * rng.standard_normal((8, 8)))
+def test_the_realised_phases_are_found_behind_output_phases_and_loss() -> None:
+    model = _model(6, np.random.default_rng(6), arms=0.01)
+    planned = fit_phases(unitary_group.rvs(6, random_state=6), model).phases
+    rng = np.random.default_rng(7)
+    actual = MeshPhases(planned.layout, planned.theta + 0.03 * rng.standard_normal(15),
+                        planned.phi + 0.03 * rng.standard_normal(15), planned.output_phases)
+    measured = 0.7 * np.exp(1j * rng.uniform(0, 6, 6))[:, None] * model_unitary(
+        model, actual.theta, actual.phi)
+    fit = realised_phases(measured, model, planned)
+    assert fit.model_fidelity > 1 - 1e-10
+    assert np.allclose(wrap_phase(fit.phases.theta - actual.theta), 0, atol=1e-6)
+    assert np.allclose(wrap_phase(fit.phases.phi - actual.phi), 0, atol=1e-6)
+    with pytest.raises(ValueError, match='6 x 6 finite numbers'):
+        realised_phases(measured[:4, :4], model, planned)
 
-    def realised(programmed):
-        left, _, right = np.linalg.svd(programmed + error)
-        return 0.7 * np.diag(np.exp(1j * rng.uniform(0, 6, 8))) @ left @ right
 
-    before = realised(target)
-    programmed = refined_target(target, target, before)
-    assert np.allclose(programmed.conj().T @ programmed, np.eye(8), atol=1e-12)
-    after = realised(programmed)
-    assert 1 - fidelity_free_output_phases(target, before) > 2e-3
-    assert (1 - fidelity_free_output_phases(target, after)
-            < 0.05 * (1 - fidelity_free_output_phases(target, before)))
-    with pytest.raises(ValueError, match='measured matrix is'):
-        refined_target(target, target, before[:4, :4])
+def test_offset_targets_move_each_target_by_what_separates_the_phases() -> None:
+    model = _model(4, np.random.default_rng(8), arms=0.01)
+    planned = fit_phases(unitary_group.rvs(4, random_state=8), model).phases
+    plan = plan_device_targets(planned, model, np.ones(4) / 2)
+    assert offset_targets(plan, model, planned, planned) == plan
+    moved = MeshPhases(planned.layout, planned.theta + 0.01, planned.phi, planned.output_phases)
+    shifted = offset_targets(plan, model, planned, moved)
+    there = plan_device_targets(moved, model, np.ones(4) / 2)
+    for old, new, far in zip(plan.targets, shifted.targets, there.targets):
+        assert new.target_pr == pytest.approx(2 * old.target_pr - far.target_pr)
+        assert new.slope == old.slope
 
 
 def test_device_targets_on_an_ideal_model_are_the_ideal_targets() -> None:
