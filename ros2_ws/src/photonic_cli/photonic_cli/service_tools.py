@@ -77,7 +77,7 @@ def _node_missing(session: Session, node: str, services: str, timeout_s: float) 
                  for base, namespace in session.node.get_node_names_and_namespaces()}
         if node not in known:
             return f'node {node} not found (waited {timeout_s:g} s)'
-        return f'node {node} has no {services} services'
+        return f'node {node} did not answer on its {services} services (waited {timeout_s:g} s)'
     return message
 
 
@@ -87,16 +87,19 @@ def _node_lacks(session: Session, node: str, services: str) -> Callable[[], str 
     Endpoints reach the graph one by one, and on a busy machine with pauses
     of seconds, so one list without the service proves nothing. Proof is a
     list with none of the kind's services, unchanged for ``NODE_SETTLED_S``
-    or for as long as the node took to appear, whichever is longer; for
+    or for as long as the node took to appear, whichever is longer, in which
+    no other kind is there in part (its services still arriving); for
     ``lifecycle`` the list must also hold all parameter services (a plain
     node's own, so the node's services have arrived). ``ros2 lifecycle get``
     on a plain node answers at once too.
     """
     from rclpy.node import NodeNameNonExistentError
     namespace, _, base = node.rpartition('/')
-    family = {f'{node}/{name}' for name in SERVICE_FAMILIES[services]}
-    needed = ({f'{node}/{name}' for name in SERVICE_FAMILIES['parameter']}
-              if services == 'lifecycle' else set())
+    kinds = {kind: {f'{node}/{name}' for name in names}
+             for kind, names in SERVICE_FAMILIES.items()}
+    family = kinds[services]
+    others = [kinds[kind] for kind in kinds if kind != services]
+    needed = kinds['parameter'] if services == 'lifecycle' else set()
     seen: list[Any] = [None, 0.0, None]  # the list, since when, when the node appeared
 
     def lacks() -> str | None:
@@ -111,7 +114,9 @@ def _node_lacks(session: Session, node: str, services: str) -> Callable[[], str 
         if names and seen[2] is None:
             seen[2] = now
         settled_s = max(NODE_SETTLED_S, (seen[2] or now) - session.start)
-        if names and not names & family and needed <= names and now - seen[1] >= settled_s:
+        arriving = any(names & other and not other <= names for other in others)
+        if (names and not names & family and needed <= names and not arriving
+                and now - seen[1] >= settled_s):
             return f'node {node} has no {services} services'
         return None
     return lacks

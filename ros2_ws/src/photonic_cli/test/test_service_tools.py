@@ -67,6 +67,14 @@ def test_some_of_a_kind_means_the_rest_is_still_arriving(graph):
     assert _poll(graph, lacks, 60)[0] is None
 
 
+def test_no_parameter_verdict_while_the_lifecycle_services_are_still_arriving(graph):
+    lacks = _node_lacks(_session(graph), NODE, 'parameter')
+    graph.services = _services('lifecycle', drop={'get_state'})
+    assert _poll(graph, lacks, 60)[0] is None
+    graph.services = _services('lifecycle')
+    assert _poll(graph, lacks, NODE_SETTLED_S + 0.1)[0] == f'node {NODE} has no parameter services'
+
+
 def test_no_lifecycle_verdict_before_the_parameter_services_are_all_known(graph):
     lacks = _node_lacks(_session(graph), NODE, 'lifecycle')
     graph.services = _services('parameter', drop={'describe_parameters'})
