@@ -10,6 +10,9 @@ and free), Eq. 5 bits of the products and the wall time of the whole run.
 the full bring-up) and plans for the measured mesh. ``--seeds A-B`` runs
 chip and Haar seed ``s`` for each ``s`` (default: chip 2, Haar 4).
 ``--json PATH`` writes every run, with the realised matrix (ground truth).
+Simulated runs also give the chip's ceiling: the fidelity and bits of the
+phases fitted to its true passive model (evaluation only), the best any
+controller can do on those inputs.
 Bags go to a temporary folder. ``--simulated`` runs the orchestrator's own
 procedures (bring-up, program, products) on the core's chip and loops
 without ROS (``mvm_orchestrator.simulated``): the same figures in seconds,
@@ -105,6 +108,14 @@ def run_simulated(n_modes: int, profile: str, seeds: tuple[int, int] = (2, 4),
     figures = summary([{'power_errors': result.errors.power_errors,
                         'phase_errors': result.errors.phase_errors}])
     figures['products'] = len(vectors)
+    # The best this chip can do, whatever its controller (evaluation only): the
+    # phases fitted to its true passive model.
+    from photonic_mesh.correction import fit_phases, model_unitary
+    from photonic_mesh.metrics import fidelity_free_output_phases, mvm_errors_free_output_phases
+    truth_model = chip.passive_truth()
+    best = fit_phases(target, truth_model).phases
+    ceiling = model_unitary(truth_model, best.theta, best.phi)
+    ceiling_errors = mvm_errors_free_output_phases(target, ceiling, vectors)
     return {'program': {'samples_to_lock': outcome.samples_to_lock,
                         'estimated_fidelity': outcome.estimated_fidelity,
                         'estimated_fidelity_free_output_phases':
@@ -114,6 +125,10 @@ def run_simulated(n_modes: int, profile: str, seeds: tuple[int, int] = (2, 4),
                                  result.true_fidelity_free_output_phases,
                              'unitary_real': result.true_unitary.real.tolist(),
                              'unitary_imag': result.true_unitary.imag.tolist()},
+            'ceiling': {'fidelity_free_output_phases': fidelity_free_output_phases(target,
+                                                                                   ceiling),
+                        'power_bits': ceiling_errors.power_bits,
+                        'phase_bits': ceiling_errors.phase_bits},
             'summary': figures, 'samples': result.samples,
             'wall_s': time.monotonic() - start}
 
@@ -155,7 +170,7 @@ def main() -> None:
                                  args.characterise, args.acquisition, args.refine_passes)
                 runs.append({'n_modes': n, 'chip_seed': seeds[0], 'haar_seed': seeds[1],
                              **result})
-                rows.append(_row(n, seeds, result))
+                rows.append(_row(n, seeds, result, args.simulated))
     how = ("simulated: the orchestrator's procedures on the core's chip and loops, no ROS"
            if args.simulated else 'hosted controllers, lockstep')
     write_report(
@@ -165,7 +180,8 @@ def main() -> None:
         ['N', 'seeds (chip / Haar)', 'samples to lock',
          'estimated fidelity (with / free output phases)',
          'ground-truth fidelity (with / free)', 'power bits / RMSE',
-         'phase bits / mean abs error', 'wall s'], rows,
+         'phase bits / mean abs error', 'wall s']
+        + (['ceiling: fidelity free / phase bits'] if args.simulated else []), rows,
         notes=[f'8 random inputs, {how}.',
                'planning: ' + ('for the mesh characterised first (full bring-up)'
                                if args.characterise else 'ideal-model targets')
@@ -173,7 +189,9 @@ def main() -> None:
                'Samples to lock: the mesh sections only (the screen locks after the '
                "receivers' calibration).",
                'Ground truth: output phases against the screen phases at zero drive in the '
-               'calibration (D_0), and maximised over output phases.'],
+               'calibration (D_0), and maximised over output phases.']
+        + (["Ceiling (evaluation only): the phases fitted to the chip's true passive model, "
+            'the best any controller can do on these inputs.'] if args.simulated else []),
         data={'runs': runs})
     if args.json:
         args.json.write_text(json.dumps({'profile': args.profile,
@@ -184,19 +202,22 @@ def main() -> None:
         print(f'wrote {args.json}')
 
 
-def _row(n: int, seeds: tuple[int, int], result: dict) -> list:
+def _row(n: int, seeds: tuple[int, int], result: dict, simulated: bool) -> list:
     wall = f'{result["wall_s"]:.0f}'
     if 'failed' in result:
         return [n, f'{seeds[0]} / {seeds[1]}', 'failed: ' + result['failed'], '', '', '', '',
-                wall]
+                wall] + [''] * simulated
     program, truth, summary = result['program'], result['ground_truth'], result['summary']
+    ceiling = result.get('ceiling')
+    extra = ([f'{ceiling["fidelity_free_output_phases"]:.6f} / {ceiling["phase_bits"]:.2f}']
+             if ceiling else [])
     return [n, f'{seeds[0]} / {seeds[1]}', program['samples_to_lock'],
             f'{program["estimated_fidelity"]:.6f} / '
             f'{program["estimated_fidelity_free_output_phases"]:.6f}',
             f'{truth["fidelity"]:.6f} / {truth["fidelity_free_output_phases"]:.6f}',
             f'{summary["power_bits"]:.2f} / {summary["power_rmse"]:.4f}',
             f'{summary["phase_bits"]:.2f} / {1e3 * summary["phase_mean_abs_rad"]:.0f} mrad',
-            wall]
+            wall] + extra
 
 
 if __name__ == '__main__':

@@ -8,7 +8,10 @@ that best realise ``U`` on a ``PassiveModel`` of the mesh (least squares,
 from the ideal decomposition, with an analytic Jacobian), and
 ``plan_device_targets`` computes the PRs each section's detectors then read
 on that model. The model comes from the chip's own detectors
-(``characterisation``), never from the simulator's truth.
+(``characterisation``), never from the simulator's truth. After a verify
+step, ``realised_phases`` fits the phases the mesh really has to the matrix
+measured, and ``offset_targets`` moves the targets so the loops take the
+mesh from there to the planned phases (the orchestrator's refinement).
 
 One MZI of the model (``mesh.propagate``'s order) is
 
