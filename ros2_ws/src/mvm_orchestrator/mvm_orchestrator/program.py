@@ -20,6 +20,7 @@ from photonic_mesh.verify import Verification
 
 from .acquisition import lock_mesh
 from .calibration import calibrate_receivers, lock_screen, relock
+from .errors import OrchestratorError
 from .planning import Planner, Programmed
 from .verification import output_phased, Probed, verify_mesh
 
@@ -117,8 +118,9 @@ async def refine(graph: GraphClient, planner: Planner, programmed: Programmed,
     verify step measured and moves every section's target so the loops take
     the mesh from there to the planned phases (``Planner.offset``), re-locks
     (the screen in rounds, as ever) and verifies on new probes. A pass that
-    does not raise the fidelity measured (output phases free) is undone and
-    ends the refinement, so noise cannot make the mesh worse. Returns the
+    does not raise the fidelity measured (output phases free), or does not
+    lock, is undone and ends the refinement, so noise cannot make the mesh
+    worse nor a refinement fail the program. Returns the
     measurement kept, every fidelity measured and the passes kept;
     ``programmed`` holds the plan kept.
     """
@@ -129,9 +131,20 @@ async def refine(graph: GraphClient, planner: Planner, programmed: Programmed,
         programmed.plan, programmed.columns = planner.offset(
             programmed.plan, programmed.columns, programmed.phases,
             probed.verification.measured)
-        programmed.screen = await relock(graph, programmed.plan, programmed.columns,
-                                         programmed.screen, programmed.receiver_offsets, goal)
-        candidate = await verify_mesh(graph, programmed.unitary, probes, samples, goal, draw)
+        try:
+            programmed.screen = await relock(graph, programmed.plan, programmed.columns,
+                                             programmed.screen, programmed.receiver_offsets,
+                                             goal)
+            candidate = await verify_mesh(graph, programmed.unitary, probes, samples, goal,
+                                          draw)
+        except OrchestratorError as error:
+            # The program stands: back to the targets that locked.
+            graph.logger.warning(f'refinement pass {draw} undone: {error}')
+            programmed.plan, programmed.columns = before
+            programmed.screen = await relock(graph, programmed.plan, programmed.columns,
+                                             programmed.screen, programmed.receiver_offsets,
+                                             goal)
+            break
         measured.append(candidate.verification.fidelity)
         if measured[-1] <= max(measured[:-1]):
             programmed.plan, programmed.columns = before

@@ -385,6 +385,29 @@ def test_a_refinement_that_measures_worse_is_undone(monkeypatch):
         assert bank.target[graph.index[t.section_id]] == pytest.approx(t.target_pr)
 
 
+def test_a_refinement_that_does_not_lock_is_undone_and_the_program_stands(monkeypatch):
+    import mvm_orchestrator.program as program
+    chip, target, planner, phases, plan = _planned_off_model(4, 5, 'detector_gain')
+    graph = SimulatedGraph(chip, {'refine_passes': 2}, lock_average=1)
+    real_relock = program.relock
+    calls = []
+
+    async def first_fails(*args, **kwargs):
+        calls.append(args[1])
+        if len(calls) == 1:
+            raise OrchestratorError('locking column 1 (pass 1): not within 10 s')
+        return await real_relock(*args, **kwargs)
+
+    monkeypatch.setattr(program, 'relock', first_fails)
+    outcome = _program(graph, planner, target, phases, plan)
+    assert len(calls) == 2 and calls[0] is not plan and calls[1] is plan
+    assert outcome.refinements_kept == 0 and len(outcome.measured_fidelities) == 1
+    assert outcome.programmed.plan is plan
+    bank = graph.loop.bank
+    for t in plan.targets:
+        assert bank.target[graph.index[t.section_id]] == pytest.approx(t.target_pr)
+
+
 def test_the_screen_moves_from_its_reading_through_the_fitted_receivers():
     """After verify the receivers are read through their fit, whose phases bend differently.
 

@@ -272,8 +272,14 @@ def _fit(target: ComplexArray, model: PassiveModel, start: MeshPhases,
     return PhaseFit(phases, fid, int(result.nfev))
 
 
+# A refinement moves no target further than this much phase as the plan's
+# slope sees it: beyond, the linear step is not trusted (offset_targets).
+MAX_OFFSET_RAD = 0.1
+
+
 def offset_targets(plan: ProgrammingPlan, model: PassiveModel, planned: MeshPhases,
-                   realised: MeshPhases) -> ProgrammingPlan:
+                   realised: MeshPhases, max_move_rad: float = MAX_OFFSET_RAD
+                   ) -> ProgrammingPlan:
     """Return ``plan`` with every target moved so the loops take the mesh to ``planned``.
 
     The loops locked ``plan``'s targets and the mesh landed at ``realised``
@@ -281,17 +287,21 @@ def offset_targets(plan: ProgrammingPlan, model: PassiveModel, planned: MeshPhas
     detector's gain, a coupler), and each column's loops then also take up
     the error of the columns before it. Near the plan those offsets barely
     change, so each target moves by the PR the model reads at ``planned``
-    minus the one it reads at ``realised``, on the plan's input vector
-    (clipped to [0, 1]); the slopes stay.
+    minus the one it reads at ``realised``, on the plan's input vector, by
+    at most ``max_move_rad`` times the section's slope there (a 16 x 16
+    chip's section of slope 0.018 was asked to move 0.37 rad, and its column
+    never settled), and within [0, 1]; the slopes stay.
     """
     reads = []
     for phases in (planned, realised):
         pr_b, pr_c = device_prs(phases, model, plan.calibration_vector)
         reads.append(dict(zip(section_ids(phases), np.stack([pr_b, pr_c], axis=1).ravel())))
-    targets = tuple(replace(t, target_pr=float(np.clip(
-        t.target_pr + reads[0][t.section_id] - reads[1][t.section_id], 0.0, 1.0)))
-        for t in plan.targets)
-    return replace(plan, targets=targets)
+    targets = []
+    for t in plan.targets:
+        limit = max_move_rad * t.observability
+        move = np.clip(reads[0][t.section_id] - reads[1][t.section_id], -limit, limit)
+        targets.append(replace(t, target_pr=float(np.clip(t.target_pr + move, 0.0, 1.0))))
+    return replace(plan, targets=tuple(targets))
 
 
 def phases_for(unitary: ArrayLike, topology: str, model: PassiveModel | None = None

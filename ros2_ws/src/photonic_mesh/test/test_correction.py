@@ -86,6 +86,11 @@ def test_offset_targets_move_each_target_by_what_separates_the_phases() -> None:
     for old, new, far in zip(plan.targets, shifted.targets, there.targets):
         assert new.target_pr == pytest.approx(2 * old.target_pr - far.target_pr)
         assert new.slope == old.slope
+    far_off = MeshPhases(planned.layout, planned.theta + 1.0, planned.phi, planned.output_phases)
+    capped = offset_targets(plan, model, planned, far_off, max_move_rad=0.1)
+    moves = [abs(new.target_pr - old.target_pr) / old.observability
+             for old, new in zip(plan.targets, capped.targets)]
+    assert max(moves) == pytest.approx(0.1)
 
 
 def test_device_targets_on_an_ideal_model_are_the_ideal_targets() -> None:
