@@ -120,9 +120,9 @@ async def refine(graph: GraphClient, planner: Planner, programmed: Programmed,
     (the screen in rounds, as ever) and verifies on new probes. A pass that
     does not raise the fidelity measured (output phases free), or does not
     lock, is undone and ends the refinement, so noise cannot make the mesh
-    worse nor a refinement fail the program. Returns the
-    measurement kept, every fidelity measured and the passes kept;
-    ``programmed`` holds the plan kept.
+    worse nor a refinement fail the program. Returns the measurement kept,
+    every fidelity measured and the passes kept; ``programmed`` holds the
+    plan kept.
     """
     probes, samples = int(graph.param('verify_probes')), int(graph.param('verify_samples'))
     measured, kept = [probed.verification.fidelity], 0
