@@ -43,6 +43,8 @@ class ProgramOutcome:
     # and how many refinement passes were kept.
     measured_fidelities: tuple[float, ...] = ()
     refinements_kept: int = 0
+    # Why a refinement pass was undone before it could be measured, if one was.
+    refinement_undone: str = ''
 
 
 async def program_mesh(graph: GraphClient, planner: Planner, unitary: np.ndarray,
@@ -83,7 +85,7 @@ async def program_mesh(graph: GraphClient, planner: Planner, unitary: np.ndarray
                                    goal=goal)
     programmed = Programmed(unitary, phases, plan, calibration.offsets, -1, screen,
                             calibration.sample, columns)
-    probed, measured, kept = None, (), 0
+    probed, measured, kept, undone = None, (), 0, ''
     if graph.structure.input_stage == 'modulators':
         probed = await verify_mesh(graph, unitary, int(graph.param('verify_probes')),
                                    int(graph.param('verify_samples')), goal)
@@ -91,7 +93,8 @@ async def program_mesh(graph: GraphClient, planner: Planner, unitary: np.ndarray
             graph.receiver_fit = probed.receivers
             programmed.receiver_offsets = calibration.read_again(graph)
             probed = probed.read_through_fit()
-        probed, measured, kept = await refine(graph, planner, programmed, probed, goal)
+        probed, measured, kept, undone = await refine(graph, planner, programmed, probed,
+                                                      goal)
         mesh = probed.verification.measured
         if programmed.screen is not None:
             # The screen takes out each receiver's mean error on the probes.
@@ -106,12 +109,12 @@ async def program_mesh(graph: GraphClient, planner: Planner, unitary: np.ndarray
     estimate = fidelity(unitary, mesh), fidelity_free_output_phases(unitary, mesh)
     verified = None if probed is None else probed.verification
     return ProgramOutcome(programmed, samples_to_lock, *estimate, verified, passes,
-                          measured, kept)
+                          measured, kept, undone)
 
 
 async def refine(graph: GraphClient, planner: Planner, programmed: Programmed,
                  probed: Probed, goal: object = None
-                 ) -> tuple[Probed, tuple[float, ...], int]:
+                 ) -> tuple[Probed, tuple[float, ...], int, str]:
     """Move the targets for the mismatch measured, ``refine_passes`` times at most.
 
     Each pass fits the phases the mesh really has to the matrix the last
@@ -121,11 +124,11 @@ async def refine(graph: GraphClient, planner: Planner, programmed: Programmed,
     does not raise the fidelity measured (output phases free), or does not
     lock, is undone and ends the refinement, so noise cannot make the mesh
     worse nor a refinement fail the program. Returns the measurement kept,
-    every fidelity measured and the passes kept; ``programmed`` holds the
-    plan kept.
+    every fidelity measured, the passes kept and why a pass was undone
+    unmeasured ('' if none); ``programmed`` holds the plan kept.
     """
     probes, samples = int(graph.param('verify_probes')), int(graph.param('verify_samples'))
-    measured, kept = [probed.verification.fidelity], 0
+    measured, kept, undone = [probed.verification.fidelity], 0, ''
     for draw in range(1, int(graph.param('refine_passes')) + 1):
         before = programmed.plan, programmed.columns
         programmed.plan, programmed.columns = planner.offset(
@@ -139,7 +142,8 @@ async def refine(graph: GraphClient, planner: Planner, programmed: Programmed,
                                           draw)
         except OrchestratorError as error:
             # The program stands: back to the targets that locked.
-            graph.logger.warning(f'refinement pass {draw} undone: {error}')
+            undone = f'refinement pass {draw} undone: {error}'
+            graph.logger.warning(undone)
             programmed.plan, programmed.columns = before
             programmed.screen = await relock(graph, programmed.plan, programmed.columns,
                                              programmed.screen, programmed.receiver_offsets,
@@ -153,7 +157,7 @@ async def refine(graph: GraphClient, planner: Planner, programmed: Programmed,
                                              goal)
             break
         probed, kept = candidate, draw
-    return probed, tuple(measured), kept
+    return probed, tuple(measured), kept, undone
 
 
 def fill_program_result(result: ProgramMesh.Result, outcome: ProgramOutcome,
@@ -188,6 +192,8 @@ def fill_program_result(result: ProgramMesh.Result, outcome: ProgramOutcome,
         steps = ' -> '.join(f'{f:.6f}' for f in outcome.measured_fidelities)
         screen_text += (f'; refinement passes kept {outcome.refinements_kept} of {tried} '
                         f'(fidelity measured {steps}, output phases free)')
+    if outcome.refinement_undone:
+        screen_text += f'; {outcome.refinement_undone}'
     columns = (f' column by column ({outcome.acquisition_passes} passes)'
                if outcome.acquisition_passes else '')
     result.message = (f'locked {n_sections} sections{columns} in '

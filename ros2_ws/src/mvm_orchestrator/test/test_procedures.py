@@ -402,6 +402,8 @@ def test_a_refinement_that_does_not_lock_is_undone_and_the_program_stands(monkey
     outcome = _program(graph, planner, target, phases, plan)
     assert len(calls) == 2 and calls[0] is not plan and calls[1] is plan
     assert outcome.refinements_kept == 0 and len(outcome.measured_fidelities) == 1
+    assert outcome.refinement_undone == ('refinement pass 1 undone: locking column 1 '
+                                         '(pass 1): not within 10 s')
     assert outcome.programmed.plan is plan
     bank = graph.loop.bank
     for t in plan.targets:
