@@ -134,23 +134,19 @@ async def refine(graph: GraphClient, planner: Planner, programmed: Programmed,
         programmed.plan, programmed.columns = planner.offset(
             programmed.plan, programmed.columns, programmed.phases,
             probed.verification.measured)
+        candidate: Probed | None = None
         try:
             programmed.screen = await relock(graph, programmed.plan, programmed.columns,
                                              programmed.screen, programmed.receiver_offsets,
                                              goal)
             candidate = await verify_mesh(graph, programmed.unitary, probes, samples, goal,
                                           draw)
+            measured.append(candidate.verification.fidelity)
         except OrchestratorError as error:
             # The program stands: back to the targets that locked.
             undone = f'refinement pass {draw} undone: {error}'
             graph.logger.warning(undone)
-            programmed.plan, programmed.columns = before
-            programmed.screen = await relock(graph, programmed.plan, programmed.columns,
-                                             programmed.screen, programmed.receiver_offsets,
-                                             goal)
-            break
-        measured.append(candidate.verification.fidelity)
-        if measured[-1] <= max(measured[:-1]):
+        if candidate is None or measured[-1] <= max(measured[:-1]):
             programmed.plan, programmed.columns = before
             programmed.screen = await relock(graph, programmed.plan, programmed.columns,
                                              programmed.screen, programmed.receiver_offsets,
