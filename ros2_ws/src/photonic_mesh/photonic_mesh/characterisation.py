@@ -239,7 +239,7 @@ class Characteriser:
         self.sweep = np.linspace(0.0, 1.25 * self.period, points)
         self.eta0 = 2 * np.pi / self.period
         self.powers = np.zeros(len(structure.heaters))
-        # Each estimate's values and weights, one row per pass that made it.
+        # Each estimate's values and weights, one row per column swept in a pass.
         self.estimates: dict[str, tuple[list[FloatArray], list[FloatArray]]] = {}
 
     def procedure(self, passes: int = 3) -> Procedure:
@@ -275,13 +275,10 @@ class Characteriser:
 
     def mean(self, key: str, default: float) -> FloatArray:
         """Robust weighted mean of one estimate over the passes (``default`` where never seen)."""
-        return self._combined(key, default)[0]
+        return self.combined(key, default)[0]
 
-    def weight(self, key: str) -> FloatArray:
-        """Return the weight each site's estimate kept (0 where never seen)."""
-        return self._combined(key, 0.0)[1]
-
-    def _combined(self, key: str, default: float) -> tuple[FloatArray, FloatArray]:
+    def combined(self, key: str, default: float) -> tuple[FloatArray, FloatArray]:
+        """Return ``robust_mean``'s means and kept weights of one estimate over the passes."""
         if key not in self.estimates:
             n_sites = len(self.layout.sites)
             return np.full(n_sites, default), np.zeros(n_sites)
@@ -386,7 +383,7 @@ class Characteriser:
         """Combine the passes into a ``PassiveModel``."""
         n_sites = len(self.layout.sites)
         r = self.mean('r', 1.0)
-        q_up, q_low = self.mean('q_up', 0.5), self.mean('q_low', 0.5)
+        (q_up, w_up), (q_low, w_low) = self.combined('q_up', 0.5), self.combined('q_low', 0.5)
         leak_up, leak_low = self.mean('leak_up', 0.0), self.mean('leak_low', 0.0)
         tau = _splitting_ratio(q_up / np.where(q_low > 0, q_low, 1.0), r, leak_up, leak_low)
         e1 = np.arctan(np.sqrt(tau)) - np.pi / 4
@@ -397,11 +394,12 @@ class Characteriser:
         arms = np.ones((n_sites, 4))
         arms[:, 0], arms[:, 1] = np.sqrt(upper), np.sqrt(lower)
         arms[:, 3] = np.sqrt(r)
-        coupler = np.stack([e1, self.mean('e2', 0.0)], axis=1)
+        e2, w_e2 = self.combined('e2', 0.0)
+        coupler = np.stack([e1, e2], axis=1)
         gains = np.stack([self.mean('b', 1.0), np.ones(n_sites), 1.0 / self.mean('g', 1.0)],
                          axis=1)
         return Characterisation(PassiveModel(self.layout, coupler, arms, gains), 0,
-                                self.weight('q_up') + self.weight('q_low'), self.weight('e2'))
+                                w_up + w_low, w_e2)
 
 
 def robust_mean(values: FloatArray, weights: FloatArray, default: float
