@@ -292,10 +292,8 @@ def offset_targets(plan: ProgrammingPlan, model: PassiveModel, planned: MeshPhas
     chip's section of slope 0.018 was asked to move 0.37 rad, and its column
     never settled), and within [0, 1]; the slopes stay.
     """
-    reads = []
-    for phases in (planned, realised):
-        pr_b, pr_c = device_prs(phases, model, plan.calibration_vector)
-        reads.append(dict(zip(section_ids(phases), np.stack([pr_b, pr_c], axis=1).ravel())))
+    reads = [dict(zip(section_ids(phases), section_prs(phases, model, plan.calibration_vector)))
+             for phases in (planned, realised)]
     targets = []
     for t in plan.targets:
         limit = max_move_rad * t.observability
@@ -325,6 +323,12 @@ def device_prs(phases: MeshPhases, model: PassiveModel, inputs: ArrayLike
     return b2 / total, c1 / total
 
 
+def section_prs(phases: MeshPhases, model: PassiveModel, vector: ArrayLike) -> FloatArray:
+    """Every section's PR as the model's detectors read it, in ``section_ids`` order."""
+    pr_b, pr_c = device_prs(phases, model, vector)
+    return np.stack([pr_b, pr_c], axis=1).ravel()
+
+
 def device_slopes(phases: MeshPhases, model: PassiveModel, inputs: ArrayLike,
                   group: NDArray[np.int64], step: float = 1e-6) -> FloatArray:
     """``dPR_B/dphi`` and ``dPR_C/dtheta`` of the sites of one column, shape ``(2, n, ...)``.
@@ -352,11 +356,10 @@ def plan_device_targets(phases: MeshPhases, model: PassiveModel,
     one column at a time (``device_slopes``).
     """
     vector = unit_vector(calibration_vector, phases.layout.n_modes, 'calibration vector')
-    pr_b, pr_c = device_prs(phases, model, vector)
     slopes = np.empty((len(phases.layout.sites), 2))
     for group in phases.layout.column_groups:
         slopes[group] = device_slopes(phases, model, vector, group, step).T
-    prs = np.stack([pr_b, pr_c], axis=1).ravel()
+    prs = section_prs(phases, model, vector)
     derivatives = slopes.ravel()
     targets = tuple(
         SectionTarget(section_id, float(np.clip(pr, 0.0, 1.0)), 1 if d >= 0 else -1, float(abs(d)))
