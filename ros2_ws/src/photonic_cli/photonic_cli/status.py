@@ -92,10 +92,18 @@ def snapshot_line(section_id: str, state: Any | None) -> str:
             f'sample={state.sample}')
 
 
-def chip_line(diagnostic: Any | None) -> str:
-    """Return the chip's one line from its DiagnosticStatus (None: not heard yet)."""
+def chip_line(diagnostic: Any | None, chip_publishes: bool = False,
+              waited_s: float = 0.0) -> str:
+    """Return the chip's one line from its DiagnosticStatus (None: not heard yet).
+
+    Without a status it says whether the graph has the chip's /diagnostics
+    publisher (``chip_publishes``) and how long the tool waited.
+    """
     if diagnostic is None:
-        return 'chip: no /diagnostics yet'
+        waited = f' in {waited_s:g} s' if waited_s > 0 else ' yet'
+        if chip_publishes:
+            return f'chip: no /diagnostics{waited}, though the chip publishes them'
+        return f'chip: no /diagnostics{waited} (the graph has no chip publishing them)'
     values = {kv.key: kv.value for kv in diagnostic.values}
     return (f'chip: {diagnostic.message} | sample {values.get("sample", "?")} | '
             f'{values.get("achieved samples/s", "?")} samples/s (rate '
@@ -238,6 +246,12 @@ def _found_sections(session: Session) -> list[str]:
                          if STATE_TYPE in types and (section := state_topic_section(name)))
 
 
+def _chip_publishes(session: Session) -> bool:
+    from photonic_ros import names
+    return any(info.node_name == 'chip'
+               for info in session.node.get_publishers_info_by_topic(names.DIAGNOSTICS))
+
+
 def _sections(session: Session, spin_time: float) -> list[str]:
     """Wait for a first section state topic, then until discovery settles (0.5 s)."""
     # Node names can be discovered before their topics: settling on the names
@@ -261,7 +275,7 @@ def status(args: argparse.Namespace) -> int:
         if args.once:
             session.wait(lambda: len(watcher.states) == len(section_ids)
                          and watcher.diagnostic is not None, args.timeout)
-            print(chip_line(watcher.diagnostic))
+            print(chip_line(watcher.diagnostic, _chip_publishes(session), args.timeout))
             for section_id in section_ids:
                 print(snapshot_line(section_id, watcher.states.get(section_id)))
             return 0 if len(watcher.states) == len(section_ids) else 1

@@ -62,7 +62,9 @@ def test_the_chip_line_reads_the_diagnostic_values():
     line = chip_line(SimpleNamespace(message='running; 2 lockstep timeouts', values=kv))
     assert line == ('chip: running; 2 lockstep timeouts | sample 1906 | 37.0 samples/s (rate '
                     '1000 Hz, lockstep) | lockstep timeouts 2')
-    assert 'no /diagnostics' in chip_line(None)
+    assert chip_line(None) == 'chip: no /diagnostics yet (the graph has no chip publishing them)'
+    assert chip_line(None, True, 30.0) == ('chip: no /diagnostics in 30 s, though the chip '
+                                           'publishes them')
 
 
 def test_the_grid_is_laid_out_like_the_mesh():
