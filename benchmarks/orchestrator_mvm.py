@@ -47,10 +47,11 @@ CONFIG = {
 
 def run(n_modes: int, profile: str, folder: Path, timeout_s: float,
         seeds: tuple[int, int] = (2, 4), characterise: bool = False,
-        acquisition: str = 'global', refine_passes: int = 1) -> dict:
+        acquisition: str = 'global', refine_passes: int | None = None) -> dict:
     """Run ``photonic mvm`` on an N x N config; returns its report (or the failure).
 
-    ``seeds`` are the chip's and the Haar target's.
+    ``seeds`` are the chip's and the Haar target's; ``refine_passes`` None
+    leaves the orchestrator's default.
     """
     config = json.loads(json.dumps(CONFIG))
     config['chip'].update(n_modes=n_modes, noise_profile=profile, seed=seeds[0])
@@ -59,8 +60,9 @@ def run(n_modes: int, profile: str, folder: Path, timeout_s: float,
         config['orchestrator']['characterise'] = True
     config['orchestrator']['parameters'].update(bag_dir=str(folder / 'bags'),
                                                 run_name=f'bench{n_modes}_{seeds[0]}',
-                                                acquisition=acquisition,
-                                                refine_passes=refine_passes)
+                                                acquisition=acquisition)
+    if refine_passes is not None:
+        config['orchestrator']['parameters']['refine_passes'] = refine_passes
     if profile == 'ideal':
         config['controllers']['parameters']['lock_average'] = 1
     path = folder / f'mesh{n_modes}_{profile}_{seeds[0]}.yaml'
@@ -81,7 +83,7 @@ def run(n_modes: int, profile: str, folder: Path, timeout_s: float,
 
 def run_simulated(n_modes: int, profile: str, seeds: tuple[int, int] = (2, 4),
                   characterise: bool = False, acquisition: str = 'global',
-                  refine_passes: int = 1) -> dict:
+                  refine_passes: int | None = None) -> dict:
     """Run what ``run`` does on the core's chip without ROS; the same report keys."""
     import numpy as np
     from photonic_cli.experiment import summary
@@ -95,11 +97,13 @@ def run_simulated(n_modes: int, profile: str, seeds: tuple[int, int] = (2, 4),
     target = unitary_group.rvs(n_modes, random_state=seeds[1])
     vectors = random_inputs(8, n_modes, np.random.default_rng(seeds[1]))   # as the config's
     from mvm_orchestrator.errors import OrchestratorError
+    parameters = {'seed': seeds[1], 'acquisition': acquisition}
+    if refine_passes is not None:
+        parameters['refine_passes'] = refine_passes
     start = time.monotonic()
     try:
         result = run_experiment(
-            chip, target, list(vectors),
-            {'seed': seeds[1], 'acquisition': acquisition, 'refine_passes': refine_passes},
+            chip, target, list(vectors), parameters,
             bring_up=(3, 25, 4) if characterise else None,
             lock_average=1 if profile == 'ideal' else 10)
     except OrchestratorError as error:   # as photonic mvm reports a failed program

@@ -87,6 +87,10 @@ def parameter_table() -> list[tuple[str, Any, Any]]:
             'verifies again on new probes, and keeps it only if the fidelity measured rose; '
             '0: none (each pass costs a lock, the screen rounds and a verify).',
             int_range=(0, 10))),
+        ('refine_below', 0.99999, descriptor(
+            'Refinement passes run only while the fidelity measured (output phases free) is '
+            'below this: closer to 1 than the verify step resolves, a pass has nothing to gain '
+            'and costs its lock and verify; 1.0: always.', float_range=(0.0, 1.0))),
         ('verify_samples', 20, descriptor('Samples averaged per verify probe.',
                                           int_range=(1, 100000))),
         ('relock_period_s', 10.0, descriptor(

@@ -43,8 +43,9 @@ class ProgramOutcome:
     # and how many refinement passes were kept.
     measured_fidelities: tuple[float, ...] = ()
     refinements_kept: int = 0
-    # Why a refinement pass was undone before it could be measured, if one was.
-    refinement_undone: str = ''
+    # Why the refinement stopped short of refine_passes, if it did: a pass undone
+    # before it could be measured, or none needed.
+    refinement_note: str = ''
 
 
 async def program_mesh(graph: GraphClient, planner: Planner, unitary: np.ndarray,
@@ -85,7 +86,7 @@ async def program_mesh(graph: GraphClient, planner: Planner, unitary: np.ndarray
                                    goal=goal)
     programmed = Programmed(unitary, phases, plan, calibration.offsets, -1, screen,
                             calibration.sample, columns)
-    probed, measured, kept, undone = None, (), 0, ''
+    probed, measured, kept, note = None, (), 0, ''
     if graph.structure.input_stage == 'modulators':
         probed = await verify_mesh(graph, unitary, int(graph.param('verify_probes')),
                                    int(graph.param('verify_samples')), goal)
@@ -93,8 +94,7 @@ async def program_mesh(graph: GraphClient, planner: Planner, unitary: np.ndarray
             graph.receiver_fit = probed.receivers
             programmed.receiver_offsets = calibration.read_again(graph)
             probed = probed.read_through_fit()
-        probed, measured, kept, undone = await refine(graph, planner, programmed, probed,
-                                                      goal)
+        probed, measured, kept, note = await refine(graph, planner, programmed, probed, goal)
         mesh = probed.verification.measured
         if programmed.screen is not None:
             # The screen takes out each receiver's mean error on the probes.
@@ -109,7 +109,7 @@ async def program_mesh(graph: GraphClient, planner: Planner, unitary: np.ndarray
     estimate = fidelity(unitary, mesh), fidelity_free_output_phases(unitary, mesh)
     verified = None if probed is None else probed.verification
     return ProgramOutcome(programmed, samples_to_lock, *estimate, verified, passes,
-                          measured, kept, undone)
+                          measured, kept, note)
 
 
 async def refine(graph: GraphClient, planner: Planner, programmed: Programmed,
@@ -123,13 +123,19 @@ async def refine(graph: GraphClient, planner: Planner, programmed: Programmed,
     (the screen in rounds, as ever) and verifies on new probes. A pass that
     does not raise the fidelity measured (output phases free), or does not
     lock, is undone and ends the refinement, so noise cannot make the mesh
-    worse nor a refinement fail the program. Returns the measurement kept,
-    every fidelity measured, the passes kept and why a pass was undone
-    unmeasured ('' if none); ``programmed`` holds the plan kept.
+    worse nor a refinement fail the program. No pass runs once the fidelity
+    measured reaches ``refine_below``. Returns the measurement kept, every
+    fidelity measured, the passes kept and why the refinement stopped short
+    unmeasured ('' if it did not); ``programmed`` holds the plan kept.
     """
     probes, samples = int(graph.param('verify_probes')), int(graph.param('verify_samples'))
-    measured, kept, undone = [probed.verification.fidelity], 0, ''
+    enough = float(graph.param('refine_below'))
+    measured, kept, note = [probed.verification.fidelity], 0, ''
     for draw in range(1, int(graph.param('refine_passes')) + 1):
+        if enough < 1.0 and max(measured) >= enough:
+            note = (f'refinement pass {draw} not needed: fidelity measured '
+                    f'{max(measured):.6f} >= refine_below {enough:g}')
+            break
         before = programmed.plan, programmed.columns
         programmed.plan, programmed.columns = planner.offset(
             programmed.plan, programmed.columns, programmed.phases,
@@ -144,8 +150,8 @@ async def refine(graph: GraphClient, planner: Planner, programmed: Programmed,
             measured.append(candidate.verification.fidelity)
         except OrchestratorError as error:
             # The program stands: back to the targets that locked.
-            undone = f'refinement pass {draw} undone: {error}'
-            graph.logger.warning(undone)
+            note = f'refinement pass {draw} undone: {error}'
+            graph.logger.warning(note)
         if candidate is None or measured[-1] <= max(measured[:-1]):
             programmed.plan, programmed.columns = before
             programmed.screen = await relock(graph, programmed.plan, programmed.columns,
@@ -153,7 +159,7 @@ async def refine(graph: GraphClient, planner: Planner, programmed: Programmed,
                                              goal)
             break
         probed, kept = candidate, draw
-    return probed, tuple(measured), kept, undone
+    return probed, tuple(measured), kept, note
 
 
 def fill_program_result(result: ProgramMesh.Result, outcome: ProgramOutcome,
@@ -188,8 +194,8 @@ def fill_program_result(result: ProgramMesh.Result, outcome: ProgramOutcome,
         steps = ' -> '.join(f'{f:.6f}' for f in outcome.measured_fidelities)
         screen_text += (f'; refinement passes kept {outcome.refinements_kept} of {tried} '
                         f'(fidelity measured {steps}, output phases free)')
-    if outcome.refinement_undone:
-        screen_text += f'; {outcome.refinement_undone}'
+    if outcome.refinement_note:
+        screen_text += f'; {outcome.refinement_note}'
     columns = (f' column by column ({outcome.acquisition_passes} passes)'
                if outcome.acquisition_passes else '')
     result.message = (f'locked {n_sections} sections{columns} in '

@@ -360,6 +360,29 @@ def test_refinement_brings_the_mesh_to_the_planned_phases():
     assert refined.programmed.phases is phases                 # the plan's phases stay
 
 
+def test_no_refinement_runs_once_the_fidelity_measured_reaches_refine_below():
+    """On a noiseless chip planned on its truth the verify step leaves nothing to refine."""
+    from scipy.stats import unitary_group
+    samples = {}
+    for enough in (0.99999, 1.0):
+        chip = Chip.mesh(4, 'clements', IDEAL, np.random.default_rng(6))
+        target = unitary_group.rvs(4, random_state=6)
+        planner = Planner(chip.structure, 'mesh')
+        phases, plan = planner.plan(target, 'clements', 0, chip.passive_truth())
+        graph = SimulatedGraph(chip, {'refine_passes': 2, 'refine_below': enough},
+                               lock_average=1)
+        outcome = _program(graph, planner, target, phases, plan)
+        samples[enough] = graph.monitor.latest_sample
+        if enough < 1.0:
+            assert len(outcome.measured_fidelities) == 1
+            assert outcome.measured_fidelities[0] > 1.0 - 1e-9
+            assert outcome.refinement_note.startswith(
+                'refinement pass 1 not needed: fidelity measured 1.000000 >= refine_below')
+        else:
+            assert len(outcome.measured_fidelities) >= 2 and outcome.refinement_note == ''
+    assert samples[0.99999] < samples[1.0]
+
+
 def test_a_refinement_that_measures_worse_is_undone(monkeypatch):
     import mvm_orchestrator.program as program
     chip, target, planner, phases, plan = _planned_off_model(4, 5, 'detector_gain')
@@ -402,8 +425,8 @@ def test_a_refinement_that_does_not_lock_is_undone_and_the_program_stands(monkey
     outcome = _program(graph, planner, target, phases, plan)
     assert len(calls) == 2 and calls[0] is not plan and calls[1] is plan
     assert outcome.refinements_kept == 0 and len(outcome.measured_fidelities) == 1
-    assert outcome.refinement_undone == ('refinement pass 1 undone: locking column 1 '
-                                         '(pass 1): not within 10 s')
+    assert outcome.refinement_note == ('refinement pass 1 undone: locking column 1 '
+                                       '(pass 1): not within 10 s')
     assert outcome.programmed.plan is plan
     bank = graph.loop.bank
     for t in plan.targets:
