@@ -10,6 +10,8 @@ and free), Eq. 5 bits of the products and the wall time of the whole run.
 the full bring-up) and plans for the measured mesh. ``--seeds A-B`` runs
 chip and Haar seed ``s`` for each ``s`` (default: chip 2, Haar 4).
 ``--json PATH`` writes every run, with the realised matrix (ground truth).
+``--no-record`` runs without a bag (the figures need none: ``photonic mvm``
+hears the ground truth itself), as fast as the graph runs unrecorded.
 Simulated runs also give the chip's ceiling: the fidelity and bits of the
 phases fitted to its true passive model (evaluation only), the best any
 controller can do on those inputs.
@@ -19,7 +21,7 @@ without ROS (``mvm_orchestrator.simulated``): the same figures in seconds,
 for many seeds and 16 x 16, with no middleware timing and no bag.
 Run: ``python benchmarks/orchestrator_mvm.py [--sizes 4,8,16] [--profile paper]
 [--characterise] [--acquisition global|columns] [--refine-passes K] [--seeds A-B]
-[--simulated] [--json PATH]``.
+[--no-record] [--simulated] [--json PATH]``.
 """
 
 from __future__ import annotations
@@ -47,7 +49,8 @@ CONFIG = {
 
 def run(n_modes: int, profile: str, folder: Path, timeout_s: float,
         seeds: tuple[int, int] = (2, 4), characterise: bool = False,
-        acquisition: str = 'global', refine_passes: int | None = None) -> dict:
+        acquisition: str = 'global', refine_passes: int | None = None,
+        record: bool = True) -> dict:
     """Run ``photonic mvm`` on an N x N config; returns its report (or the failure).
 
     ``seeds`` are the chip's and the Haar target's; ``refine_passes`` None
@@ -60,7 +63,7 @@ def run(n_modes: int, profile: str, folder: Path, timeout_s: float,
         config['orchestrator']['characterise'] = True
     config['orchestrator']['parameters'].update(bag_dir=str(folder / 'bags'),
                                                 run_name=f'bench{n_modes}_{seeds[0]}',
-                                                acquisition=acquisition)
+                                                acquisition=acquisition, record=record)
     if refine_passes is not None:
         config['orchestrator']['parameters']['refine_passes'] = refine_passes
     if profile == 'ideal':
@@ -156,6 +159,8 @@ def main() -> None:
                              "(default: the orchestrator's)")
     parser.add_argument('--simulated', action='store_true',
                         help="the orchestrator's procedures on the core's chip, without ROS")
+    parser.add_argument('--no-record', dest='record', action='store_false',
+                        help='run the graph without a bag (the figures need none)')
     parser.add_argument('--json', type=Path, default=None, help='write every run here')
     args = parser.parse_args()
     if args.refine_passes is None:
@@ -171,12 +176,14 @@ def main() -> None:
                                            args.acquisition, args.refine_passes)
                 else:
                     result = run(n, args.profile, Path(tmp), args.timeout, seeds,
-                                 args.characterise, args.acquisition, args.refine_passes)
+                                 args.characterise, args.acquisition, args.refine_passes,
+                                 args.record)
                 runs.append({'n_modes': n, 'chip_seed': seeds[0], 'haar_seed': seeds[1],
                              **result})
                 rows.append(_row(n, seeds, result, args.simulated))
     how = ("simulated: the orchestrator's procedures on the core's chip and loops, no ROS"
-           if args.simulated else 'hosted controllers, lockstep')
+           if args.simulated else 'hosted controllers, lockstep'
+           + ('' if args.record else ', no bag'))
     write_report(
         'orchestrator_mvm_simulated' if args.simulated else 'orchestrator_mvm',
         f'Orchestrator {"procedures, simulated" if args.simulated else "through the graph"}, '
@@ -202,7 +209,9 @@ def main() -> None:
                                          'characterised': args.characterise,
                                          'acquisition': args.acquisition,
                                          'refine_passes': args.refine_passes,
-                                         'simulated': args.simulated, 'runs': runs}))
+                                         'simulated': args.simulated,
+                                         'recorded': args.record and not args.simulated,
+                                         'runs': runs}))
         print(f'wrote {args.json}')
 
 

@@ -121,7 +121,11 @@ class MeshMonitor(Node):
         future = Future(executor=executor)
         with self._lock:
             self._waiters.append((predicate, future))
-        self._check_waiters()
+        # Only the new one: checking every waiter here made a program's 255 calls
+        # at once ask service_is_ready ~32000 times (a fifth of its main thread).
+        if predicate():
+            future.set_result(True)   # dropped from the list at the next check
+            self._wake()
         return future
 
     def collect(self, samples: int, after: int, executor: Executor,

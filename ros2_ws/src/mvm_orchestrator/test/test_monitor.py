@@ -43,3 +43,29 @@ def test_pr_mean_never_mixes_states_of_another_lock_or_target(monitor):
     assert monitor.pr_mean(SECTION) == pytest.approx(0.5)
     feed(monitor, range(103, 105), 0.7, locked=True, target=0.7)
     assert monitor.pr_mean(SECTION) == pytest.approx(0.7)
+
+
+def test_a_new_wait_asks_only_its_own_predicate_and_a_message_asks_the_rest(monitor):
+    from rclpy.executors import SingleThreadedExecutor
+    executor = SingleThreadedExecutor(context=monitor.context)
+    asked = {'pending': 0, 'ready': 0}
+    flag = {'pending': False}
+
+    def pending() -> bool:
+        asked['pending'] += 1
+        return flag['pending']
+
+    def ready() -> bool:
+        asked['ready'] += 1
+        return True
+
+    waiting = monitor.wait_for(pending, executor)
+    for _ in range(50):                  # a program's calls at once, each ready
+        assert monitor.wait_for(ready, executor).done()
+    assert asked == {'pending': 1, 'ready': 50} and not waiting.done()
+    flag['pending'] = True
+    feed(monitor, [0], 0.5)              # a message asks what is still pending
+    assert waiting.done() and asked['ready'] == 50
+    feed(monitor, [1], 0.5)
+    assert asked['pending'] == 2         # and a resolved one is asked no more
+    executor.shutdown()
