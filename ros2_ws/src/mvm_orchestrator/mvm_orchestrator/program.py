@@ -125,8 +125,8 @@ async def refine(graph: GraphClient, planner: Planner, programmed: Programmed,
     lock, is undone and ends the refinement, so noise cannot make the mesh
     worse nor a refinement fail the program. No pass runs once the fidelity
     measured reaches ``refine_below``. Returns the measurement kept, every
-    fidelity measured, the passes kept and why the refinement stopped short
-    unmeasured ('' if it did not); ``programmed`` holds the plan kept.
+    fidelity measured, the passes kept and a note on a pass undone unmeasured
+    or not needed ('' if none); ``programmed`` holds the plan kept.
     """
     probes, samples = int(graph.param('verify_probes')), int(graph.param('verify_samples'))
     enough = float(graph.param('refine_below'))

@@ -26,8 +26,10 @@
         <!-- Default 512 KB: one sample of a 16x16 graph is ~1000 messages in flight. -->
         <segment_size>4194304</segment_size>
         <!-- Default 512 messages: a lagging reader's port overflowed and the dropped
-             messages waited for reliable repair (0.7 instead of ~3 samples/s). -->
-        <port_queue_capacity>8192</port_queue_capacity>
+             messages waited for reliable repair (0.7 instead of ~3 samples/s). The
+             recorder's port holds up to recorder_window (20) samples of a 16x16
+             graph, ~8600 messages: at 8192 it still overflowed (README). -->
+        <port_queue_capacity>65536</port_queue_capacity>
         <!-- Default 1 s: a listener starved for longer on 2 cores had its port
              declared dead and replaced, and its process received nothing any more. -->
         <healthy_check_timeout_ms>15000</healthy_check_timeout_ms>
