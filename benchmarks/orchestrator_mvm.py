@@ -57,7 +57,8 @@ def run(n_modes: int, profile: str, folder: Path, timeout_s: float,
     leaves the orchestrator's default.
     """
     config = json.loads(json.dumps(CONFIG))
-    config['chip'].update(n_modes=n_modes, noise_profile=profile, seed=seeds[0])
+    config['chip'].update(n_modes=n_modes, noise_profile=profile, seed=seeds[0],
+                          wait_for_observers=int(record))   # the recorder's, if any
     config['orchestrator'].update(seed=seeds[1])
     if characterise:
         config['orchestrator']['characterise'] = True
