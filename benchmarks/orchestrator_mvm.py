@@ -40,7 +40,7 @@ from report import write_report
 
 CONFIG = {
     'chip': {'chip': 'mesh', 'topology': 'clements', 'seed': 2, 'clock_mode': 'lockstep',
-             'wait_for_observers': 1, 'startup_timeout_s': 300.0},
+             'startup_timeout_s': 300.0},
     'controllers': {'mode': 'hosted', 'parameters': {'law': 'sine', 'lock_average': 10}},
     'orchestrator': {'target': 'haar', 'seed': 4, 'inputs': 'random', 'n_inputs': 8,
                      'parameters': {'service_timeout_s': 120.0, 'lock_timeout_s': 1800.0}},

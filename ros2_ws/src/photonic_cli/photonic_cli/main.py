@@ -43,10 +43,6 @@ if TYPE_CHECKING:
 
 # The processes that are not controllers: their death stops the graph.
 _NOT_CONTROLLERS = ('chip', 'orchestrator', 'discovery_server')
-# Short-lived tools, started and ended by the hundred, use UDP only: a new one
-# takes the participant id and shared-memory port of one that just ended, and
-# a long-lived writer may go on writing into the old port (as for a restart).
-_PROBES = ('topic', 'service', 'param', 'lifecycle', 'status')
 
 
 def graph_commands(config: GraphConfig, params_file: Path) -> list[tuple[str, list[str]]]:
@@ -349,7 +345,7 @@ def main(argv: list[str] | None = None) -> None:
     args = build_parser().parse_args(argv)
     try:
         if args.command not in ('up', 'mvm', 'run'):   # up joins its own graph, run a node's
-            configure_process(shared_memory=False if args.command in _PROBES else None)
+            configure_process()
     except ValueError as error:
         print(f'photonic: error: {GRAPH_ID_ENV}: {error}', file=sys.stderr)
         sys.exit(2)
