@@ -4,13 +4,14 @@ A stepper process publishes a tick's readings and publishes the next tick
 once each of K responders answered with a HeaterCommand; the K responders
 are nodes in this process on the EventsExecutor. Patterns:
 
-* ``shared``: one small reading topic, one command topic shared by all
-  (the section id in each message): the floor the graph's goal is set against;
-* ``per_section``: one reading topic, a command topic per responder;
-* ``graph``: the graph's own topics for an N x N mesh: every detector
-  group on its topic, each responder reading the groups its section reads
-  (``local_wiring``), answering on its section's command topic and
-  publishing a SectionState every ``--state-every`` samples.
+* ``shared``: one small reading (3 currents), one command topic shared by
+  all (the section id in each message): the floor the graph's goal is set
+  against;
+* ``per_section``: the small reading, a command topic per responder;
+* ``graph``: the graph's own topics for an N x N mesh: every detector's
+  current in one message a sample (as ``/chip/photocurrents``), each
+  responder answering on its section's command topic and publishing a
+  SectionState every ``--state-every`` samples.
 
 Run: ``python benchmarks/rclpy_floor.py [--sizes 4,8,16] [--patterns shared,graph]``.
 """
@@ -33,56 +34,46 @@ from photonic_interfaces.msg import HeaterCommand, Photocurrents, SectionState
 from photonic_mesh.structure import make_structure
 from photonic_ros import qos
 from photonic_ros.runner import make_executor
-from section_controller_node.wiring import local_wiring
 
 from report import write_report
 
 PATTERNS = ('shared', 'per_section', 'graph')
 PREFIX = '/floor'
+READING = f'{PREFIX}/reading'
 DEADLINE_S = 600.0
 RESEND_S = 2.0
 
 
 @dataclass(frozen=True)
 class Responder:
-    """One responder: its id, the reading topics it waits for, where it answers."""
+    """One responder: its id, where it answers and publishes its state."""
 
     section_id: str
-    readings: tuple[str, ...]
     command_topic: str
     state_topic: str | None
 
 
 @dataclass(frozen=True)
 class Pattern:
-    """Reading topics (with their detector ids) and the responders of a floor."""
+    """The reading's size (currents) and the responders of a floor."""
 
-    readings: dict[str, tuple[str, ...]]
+    currents: int
     responders: tuple[Responder, ...]
 
 
 def make_pattern(name: str, n_modes: int, state_every: int) -> Pattern:
     """Return the topics of pattern ``name`` for the sections of an N x N Clements mesh."""
+    if name not in PATTERNS:
+        raise ValueError(f'unknown pattern {name!r}: allowed are {", ".join(PATTERNS)}')
     structure = make_structure('mesh', n_modes, 'clements')
     sections = structure.all_section_ids
-    if name in ('shared', 'per_section'):
-        reading = f'{PREFIX}/reading'
-        return Pattern({reading: ('d0', 'd1', 'd2')}, tuple(
-            Responder(s, (reading,), f'{PREFIX}/commands' if name == 'shared'
-                      else f'{PREFIX}/{s}/heater_command', None) for s in sections))
     if name != 'graph':
-        raise ValueError(f'unknown pattern {name!r}: allowed are {", ".join(PATTERNS)}')
-    ids = structure.detector_ids
-    readings = {f'{PREFIX}/{group}/photocurrents': tuple(ids[i] for i in indices)
-                for group, indices in structure.reading_groups().items()}
-    responders = []
-    for section_id in sections:
-        groups = local_wiring('mesh', n_modes, 'clements', section_id).groups
-        responders.append(Responder(
-            section_id, tuple(f'{PREFIX}/{g}/photocurrents' for g in groups),
-            f'{PREFIX}/{section_id}/heater_command',
-            f'{PREFIX}/{section_id}/state' if state_every else None))
-    return Pattern(readings, tuple(responders))
+        return Pattern(3, tuple(
+            Responder(s, f'{PREFIX}/commands' if name == 'shared'
+                      else f'{PREFIX}/{s}/heater_command', None) for s in sections))
+    return Pattern(len(structure.detector_ids), tuple(
+        Responder(s, f'{PREFIX}/{s}/heater_command',
+                  f'{PREFIX}/{s}/state' if state_every else None) for s in sections))
 
 
 class Stepper(Node):
@@ -94,32 +85,25 @@ class Stepper(Node):
         self.sample = 0
         self.resends = 0
         self.answers: set[str] = set()
-        self.publishers_ = {topic: self.create_publisher(Photocurrents, topic, qos.LOCKSTEP_PUB)
-                            for topic in pattern.readings}
+        self.reading = self.create_publisher(Photocurrents, READING, qos.LOCKSTEP_PUB)
         self.command_subscriptions = {
             topic: self.create_subscription(HeaterCommand, topic, self._on_command, qos.LOCKSTEP)
             for topic in sorted({r.command_topic for r in pattern.responders})}
 
     def connected(self) -> bool:
-        """Return whether every reading has its readers and every command topic a writer."""
-        wanted: dict[str, int] = {}
-        for responder in self.pattern.responders:
-            for topic in responder.readings:
-                wanted[topic] = wanted.get(topic, 0) + 1
+        """Return whether the reading has its readers and every command topic a writer."""
         writers: dict[str, int] = {}
         for responder in self.pattern.responders:
             writers[responder.command_topic] = writers.get(responder.command_topic, 0) + 1
         # Both counts are matches (not the graph's lists), so no first message is lost.
-        return (all(self.publishers_[t].get_subscription_count() >= n for t, n in wanted.items())
+        return (self.reading.get_subscription_count() >= len(self.pattern.responders)
                 and all(self.command_subscriptions[t].get_publisher_count() >= n
                         for t, n in writers.items()))
 
     def publish(self) -> None:
-        """Publish the current tick's readings."""
-        for topic, ids in self.pattern.readings.items():
-            self.publishers_[topic].publish(Photocurrents(
-                sample=self.sample, laser_on=True, detector_ids=list(ids),
-                currents_a=[1e-7] * len(ids)))
+        """Publish the current tick's reading."""
+        self.reading.publish(Photocurrents(sample=self.sample, laser_on=True,
+                                           currents_a=[1e-7] * self.pattern.currents))
 
     def _on_command(self, msg: HeaterCommand) -> None:
         if msg.sample != self.sample:
@@ -132,28 +116,20 @@ class Stepper(Node):
 
 
 class FloorResponder(Node):
-    """Answers a tick once every reading it waits for has arrived."""
+    """Answers each tick's reading."""
 
     def __init__(self, responder: Responder, index: int, state_every: int, **kwargs) -> None:
         super().__init__(f'floor_responder_{index}', **kwargs)
         self.responder = responder
         self.state_every = state_every
-        self.pending: dict[int, set[str]] = {}
         self.publisher = self.create_publisher(HeaterCommand, responder.command_topic,
                                                qos.LOCKSTEP_PUB)
         self.state = (self.create_publisher(SectionState, responder.state_topic, qos.LOCKSTEP)
                       if responder.state_topic else None)
-        for topic in responder.readings:
-            self.create_subscription(Photocurrents, topic,
-                                     lambda msg, t=topic: self._on_reading(t, msg), qos.LOCKSTEP)
+        self.create_subscription(Photocurrents, READING, self._on_reading, qos.LOCKSTEP)
 
-    def _on_reading(self, topic: str, msg: Photocurrents) -> None:
+    def _on_reading(self, msg: Photocurrents) -> None:
         sample = int(msg.sample)
-        arrived = self.pending.setdefault(sample, set())
-        arrived.add(topic)
-        if len(arrived) < len(self.responder.readings):
-            return
-        del self.pending[sample]
         self.publisher.publish(HeaterCommand(sample=sample, section_id=self.responder.section_id,
                                              voltage_v=1.0))
         if self.state is not None and sample % self.state_every == 0:

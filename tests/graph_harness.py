@@ -21,9 +21,8 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from photonic_chip_node.chip_node import ChipNode
-from photonic_chip_node.connections import section_groups
 from photonic_interfaces.msg import GroundTruth, HeaterCommand, Photocurrents, SectionState
-from photonic_mesh.structure import detector_group, make_structure
+from photonic_mesh.structure import make_structure
 from photonic_ros import names, qos
 from photonic_ros.runner import make_executor
 from section_controller_node.section_controller import SectionController
@@ -133,19 +132,14 @@ class Graph:
         self.probe.create_subscription(GroundTruth, names.GROUND_TRUTH, self._on_truth,
                                        qos.TELEMETRY)
         self._drive_publishers = {}
-        groups = section_groups(self.structure)
         for section_id in self.driven:
-            sensor_group = detector_group(self.structure.detector_ids[
-                self.structure.section(section_id).sensor])
             self._drive_publishers[section_id] = self.probe.create_publisher(
                 HeaterCommand, names.heater_command(section_id), qos.LOCKSTEP)
-            # Read every group the section would read (the chip waits for
-            # them at startup); answer once per sample, on the sensor's group.
-            for group in groups[section_id]:
-                answer = (lambda msg, s=section_id: self._answer(s, msg)) \
-                    if group == sensor_group else (lambda msg: None)
-                self.probe.create_subscription(Photocurrents, names.photocurrents(group),
-                                               answer, qos.LOCKSTEP)
+            # Read the photocurrents as the section would (the chip waits for
+            # that at startup); answer each sample.
+            self.probe.create_subscription(
+                Photocurrents, names.PHOTOCURRENTS,
+                lambda msg, s=section_id: self._answer(s, msg), qos.LOCKSTEP)
         for node in (self.chip, *self.controllers.values(), self.probe):
             self.executor.add_node(node)
 

@@ -29,8 +29,8 @@ def test_the_paper_gate_locks_while_messages_are_lost(ros_context, spin_until, l
         assert graph.locked(), {s: graph.latest(s) for s in TARGETS}
         published = chip.samples_stepped
         readings, commands = chip.dropped['readings'], chip.dropped['commands']
-        # Three groups per sample (gen_r0, mzi_c0_r0, receivers), three commands.
-        assert 0.5 * loss < readings / (3 * published) < 1.5 * loss, (readings, published)
+        # Two readings per sample (the photocurrents, the receivers), three commands.
+        assert 0.5 * loss < readings / (2 * published) < 1.5 * loss, (readings, published)
         assert commands > 0 and chip.lockstep_timeouts > 0
         report = chip.report()
         values = {kv.key: kv.value for kv in report.status().values}

@@ -107,8 +107,7 @@ def test_photonic_mvm_locks_column_by_column(tmp_path):
     assert abs(results['program']['estimated_fidelity_free_output_phases'] - truth) < 1e-3
 
 
-LOCKSTEP_TOPICS = ('/chip/gen_r0/photocurrents', '/chip/mzi_c0_r0/photocurrents',
-                   '/chip/receivers', '/mesh/gen_r0_psi/heater_command',
+LOCKSTEP_TOPICS = ('/chip/photocurrents', '/chip/receivers', '/mesh/gen_r0_psi/heater_command',
                    '/mesh/mzi_c0_r0_phi/heater_command', '/mesh/mzi_c0_r0_theta/heater_command')
 STATE_TOPICS = ('/mesh/gen_r0_psi/state', '/mesh/mzi_c0_r0_phi/state',
                 '/mesh/mzi_c0_r0_theta/state')

@@ -36,7 +36,6 @@ pytestmark = pytest.mark.ros
 
 GOLDEN = Path(__file__).resolve().parent.parent / 'bags' / 'golden_paper2x2'
 SECTIONS = ('gen_r0_psi', 'mzi_c0_r0_phi', 'mzi_c0_r0_theta')
-GROUPS = ('gen_r0', 'mzi_c0_r0')
 # SectionConfig fields that are the controller's parameters of the same name.
 # Relative tolerance of a replayed heater command (power and voltage). A
 # sample's command differs by a few ULP (~1e-16) between SIMD kernels, and
@@ -52,7 +51,7 @@ CONFIG_PARAMETERS = ('target_pr', 'slope', 'law', 'integral_gain', 'sine_gain',
 
 def _recorded():
     """Read the golden bag by sample (readings, commands, states) and each first config."""
-    types = {names.photocurrents(g): Photocurrents for g in GROUPS}
+    types = {names.PHOTOCURRENTS: Photocurrents}
     for s in SECTIONS:
         types.update({names.heater_command(s): HeaterCommand, names.section_state(s): SectionState,
                       names.section_config(s): SectionConfig})
@@ -62,7 +61,7 @@ def _recorded():
         if isinstance(msg, SectionConfig):
             configs.setdefault(msg.section_id, msg)
         elif isinstance(msg, Photocurrents):
-            readings.setdefault(int(msg.sample), []).append((topic, msg))
+            readings.setdefault(int(msg.sample), msg)
         elif isinstance(msg, HeaterCommand):
             commands.setdefault(int(msg.sample), {})[msg.section_id] = msg
         else:
@@ -78,8 +77,7 @@ def _replay(ros_context, spin_until, changed=None, stop_at_first_mismatch=False)
     voltage is off by more than ``REPLAY_RTOL`` or its ``active`` flag is.
     """
     readings, commands, states, configs = _recorded()
-    complete = [k for k in sorted(readings) if len(readings[k]) == len(GROUPS)
-                and len(commands.get(k, {})) == len(SECTIONS)]
+    complete = [k for k in sorted(readings) if len(commands.get(k, {})) == len(SECTIONS)]
     assert complete and complete[0] == 0 and len(complete) > 1000
     assert complete == list(range(len(complete))), 'the golden bag has a gap'
     executor = make_executor('events', ros_context)
@@ -96,8 +94,7 @@ def _replay(ros_context, spin_until, changed=None, stop_at_first_mismatch=False)
         executor.add_node(nodes[section_id])
     player = Node('golden_player', context=ros_context)
     executor.add_node(player)
-    publishers = {names.photocurrents(g): player.create_publisher(
-        Photocurrents, names.photocurrents(g), qos.LOCKSTEP) for g in GROUPS}
+    publisher = player.create_publisher(Photocurrents, names.PHOTOCURRENTS, qos.LOCKSTEP)
     answers = {}
 
     def on_command(msg):
@@ -109,8 +106,8 @@ def _replay(ros_context, spin_until, changed=None, stop_at_first_mismatch=False)
     try:
         for node in nodes.values():
             node.trigger_configure()
-        assert spin_until(executor, lambda: all(
-            p.get_subscription_count() >= 1 for p in publishers.values()) and all(
+        assert spin_until(executor, lambda: publisher.get_subscription_count() >= len(
+            SECTIONS) and all(
             player.count_publishers(names.heater_command(s)) >= 1 for s in SECTIONS))
         for k in complete:
             for section_id, node in nodes.items():
@@ -130,8 +127,7 @@ def _replay(ros_context, spin_until, changed=None, stop_at_first_mismatch=False)
                     node.set_parameters_atomically([
                         Parameter('target_pr', value=float(recorded.target_pr)),
                         Parameter('slope', value=int(recorded.slope))])
-            for topic, msg in readings[k]:
-                publishers[topic].publish(msg)
+            publisher.publish(readings[k])
             assert spin_until(executor, lambda: len(answers.get(k, {})) == len(SECTIONS),
                               timeout_s=5.0, step_s=0.01), f'sample {k}: {answers.get(k)}'
             for section_id in SECTIONS:
@@ -168,29 +164,25 @@ def test_the_replay_tolerance_still_catches_a_changed_gain(ros_context, spin_unt
 
 
 def _run_readings(structure):
-    """Every complete sample of the golden bag's output detectors and receivers."""
+    """Every sample of the golden bag's output detectors and receivers, by its layout."""
     from mvm_orchestrator.analysis import RunReadings
-    from photonic_interfaces.msg import ReceiverReadings
-    from photonic_mesh.structure import detector_group
-    outputs = structure.output_detectors
-    groups = sorted({detector_group(d) for d in outputs})
-    types = {names.photocurrents(g): Photocurrents for g in groups}
-    types[names.RECEIVERS] = ReceiverReadings
-    per_sample = {}
+    from photonic_interfaces.msg import DetectorLayout
+    types = {names.PHOTOCURRENTS: Photocurrents, names.DETECTORS: DetectorLayout}
+    layouts, readings = [], []
     for topic, _, data in iter_messages(open_bag(GOLDEN), types):
         msg = deserialize_message(data, types[topic])
-        entry = per_sample.setdefault(int(msg.sample), {'laser_on': bool(msg.laser_on)})
-        if isinstance(msg, ReceiverReadings):
-            entry['rx'] = np.array([msg.g_plus_a, msg.g_minus_a, msg.h_plus_a, msg.h_minus_a])
-        else:
-            entry.update(zip(msg.detector_ids, msg.currents_a))
-    complete = sorted(k for k, e in per_sample.items()
-                      if 'rx' in e and all(d in e for d in outputs))
+        (layouts if topic == names.DETECTORS else readings).append(msg)
+    # The latched layout is in the bag and names the detectors as the structure does.
+    assert [list(m.detector_ids) for m in layouts] == [list(structure.detector_ids)]
+    slot = {d: k for k, d in enumerate(layouts[0].detector_ids)}
+    outputs = [slot[d] for d in structure.output_detectors]
+    diodes = [[slot[f'{r}_{k}'] for r in structure.receiver_ids]
+              for k in ('gp', 'gm', 'hp', 'hm')]
+    currents = np.array([m.currents_a for m in readings])
     return RunReadings(
-        samples=np.array(complete),
-        laser_on=np.array([per_sample[k]['laser_on'] for k in complete]),
-        outputs_a=np.array([[per_sample[k][d] for d in outputs] for k in complete]),
-        receivers_a=np.array([per_sample[k]['rx'] for k in complete]))
+        samples=np.array([m.sample for m in readings]),
+        laser_on=np.array([bool(m.laser_on) for m in readings]),
+        outputs_a=currents[:, outputs], receivers_a=currents[:, diodes])
 
 
 def test_the_golden_run_s_metrics_come_back_from_its_raw_readings():

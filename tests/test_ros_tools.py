@@ -134,8 +134,8 @@ def listing_with(expected: set[str], command: list[str], first: Result | None = 
 
 
 def test_topic_list_shows_the_graph_topics_with_types(graph):
-    expected = {'/chip/gen_r0/photocurrents [photonic_interfaces/msg/Photocurrents]',
-                '/chip/mzi_c0_r0/photocurrents [photonic_interfaces/msg/Photocurrents]',
+    expected = {'/chip/photocurrents [photonic_interfaces/msg/Photocurrents]',
+                '/chip/detectors [photonic_interfaces/msg/DetectorLayout]',
                 '/mesh/gen_r0_psi/config [photonic_interfaces/msg/SectionConfig]',
                 '/chip/receivers [photonic_interfaces/msg/ReceiverReadings]'}
     result = listing_with(expected, ['topic', 'list', '-t'])
@@ -167,28 +167,35 @@ def test_echo_once_of_photocurrents_and_of_the_latched_config_is_yaml(graph):
     # Four fresh processes discover the graph at once: give them DISCOVERY_S,
     # not the tools' 10 s default (two fresh-clone runs saw 10 s run out).
     wait = ['--timeout', str(DISCOVERY_S)]
-    currents, config, stamp, section = tools(
-        ['topic', 'echo', '/chip/gen_r0/photocurrents', '--once', *wait],
+    currents, config, stamp, section, detectors = tools(
+        ['topic', 'echo', '/chip/photocurrents', '--once', *wait],
         ['topic', 'echo', '/mesh/mzi_c0_r0_theta/config', '--once', *wait],
         ['topic', 'echo', '/mesh/gen_r0_psi/state', '--once', '--field', 'header.stamp', *wait],
         ['topic', 'echo', '/mesh/mzi_c0_r0_phi/config', '--once', '--field', 'section_id',
-         *wait])
+         *wait],
+        ['topic', 'echo', '/chip/photocurrents', '--once', '--detectors',
+         'mzi_c0_r0_c1,gen_r0_a1', *wait])
     [message] = documents(currents)
-    assert message['detector_ids'] == ['gen_r0_a1', 'gen_r0_a2']
-    assert len(message['currents_a']) == 2 and all(c > 0 for c in message['currents_a'])
+    # Nine detectors: the five transparent ones read some current even dark.
+    assert len(message['currents_a']) == 9 and min(message['currents_a'][:5]) > 0
     assert isinstance(message['sample'], int) and message['laser_on'] in (True, False)
     assert set(message['header']['stamp']) == {'sec', 'nanosec'}
     # Latched (transient local): only a subscription matching that QoS gets it.
     [message] = documents(config)
     assert message['section_id'] == 'mzi_c0_r0_theta' and message['law'] == 'sine'
     assert message['target_pr'] == pytest.approx(0.6836) and message['slope'] == 1
-    assert message['input_topics'] == ['/chip/mzi_c0_r0/photocurrents']
+    assert message['input_topics'] == ['/chip/photocurrents']
     assert documents(stamp)[0].keys() == {'sec', 'nanosec'}
     assert documents(section) == ['mzi_c0_r0_phi']
+    # By detector id, from the chip's latched /chip/detectors.
+    [message] = documents(detectors)
+    assert list(message['currents_a']) == ['mzi_c0_r0_c1', 'gen_r0_a1']
+    assert min(message['currents_a'].values()) > 0
+    assert isinstance(message['sample'], int) and message['laser_on'] in (True, False)
 
 
 def test_hz_reports_a_positive_finite_rate(graph):
-    result = tool('topic', 'hz', '/chip/gen_r0/photocurrents', '--duration', '2')
+    result = tool('topic', 'hz', '/chip/photocurrents', '--duration', '2')
     assert result.code == 0, result
     match = re.search(r'average rate: (\S+)\n\tmin: (\S+)s max: (\S+)s std dev: (\S+)s '
                       r'window: (\d+)\n\Z', result.out)
@@ -322,6 +329,9 @@ BAD_INPUT = {
     'unknown-node': (['param', 'get', '/no_such_node', 'x', '--timeout', '2'], 1,
                      'node /no_such_node not found'),
     'unknown-parameter': (['param', 'get', '/mesh/gen_r0_psi', 'no_such'], 1, 'is not set'),
+    'unknown-detector': (['topic', 'echo', '/chip/photocurrents', '--detectors', 'mzi_c9_r9_b2',
+                          '--once', '--timeout', '30'], 1,
+                         'no detector mzi_c9_r9_b2 on this chip; its detectors are gen_r0_a1'),
     'transition-not-allowed': (['lifecycle', 'set', '/mesh/gen_r0_psi', 'configure'], 1,
                                "cannot 'configure'", 'allowed: deactivate [4], shutdown [7]'),
 }
@@ -353,7 +363,7 @@ def _read_until(process: subprocess.Popen, marker: bytes, timeout_s: float) -> b
 @pytest.mark.parametrize('command, sig, marker', [
     (['topic', 'echo', '/mesh/gen_r0_psi/state', '--field', 'measured_pr'], signal.SIGINT,
      b'---\n'),
-    (['topic', 'hz', '/chip/mzi_c0_r0/photocurrents'], signal.SIGTERM, b'average rate: '),
+    (['topic', 'hz', '/chip/photocurrents'], signal.SIGTERM, b'average rate: '),
 ], ids=['echo-ctrl-c', 'hz-sigterm'])
 def test_endless_commands_stop_cleanly_on_signals(graph, command, sig, marker):
     # The graph lookup gets DISCOVERY_S: CI once saw hz end, stdout empty, within 10 s.

@@ -57,7 +57,6 @@ def test_photocurrents_round_trip_over_rclpy(ros_context, spin_until):
         sent.header.stamp.nanosec = 345_678_901
         sent.header.frame_id = 'chip'
         sent.sample = 2**40 + 7
-        sent.detector_ids = ['mzi_c0_r0_b2', 'mzi_c0_r0_c1', 'mzi_c0_r0_c2']
         sent.currents_a = [1.8e-5, 3.0e-11, -2.5e-12]
 
         def arrived() -> bool:
@@ -72,7 +71,6 @@ def test_photocurrents_round_trip_over_rclpy(ros_context, spin_until):
         assert (got.header.stamp.sec, got.header.stamp.nanosec) == (12, 345_678_901)
         assert got.header.frame_id == 'chip'
         assert got.sample == 2**40 + 7
-        assert list(got.detector_ids) == ['mzi_c0_r0_b2', 'mzi_c0_r0_c1', 'mzi_c0_r0_c2']
         assert isinstance(got.currents_a, array.array)
         assert list(got.currents_a) == [1.8e-5, 3.0e-11, -2.5e-12]
     finally:
@@ -111,7 +109,7 @@ def test_set_target_service_round_trip(ros_context, spin_until):
 
 @pytest.mark.ros
 def test_interface_fields_and_types():
-    from photonic_interfaces.msg import (GroundTruth, HeaterCommand, Photocurrents,
+    from photonic_interfaces.msg import (DetectorLayout, GroundTruth, HeaterCommand, Photocurrents,
                                          ReceiverReadings, SectionConfig, SectionState)
     from photonic_interfaces.srv import InjectDisturbance, SetInputVector, SetTarget
 
@@ -121,8 +119,8 @@ def test_interface_fields_and_types():
             assert types.get(name) == kind, (message_type.__name__, name, types.get(name))
 
     stamped = {'header': 'std_msgs/Header', 'sample': 'uint64'}
-    has(Photocurrents, **stamped, laser_on='boolean', detector_ids='sequence<string>',
-        currents_a='sequence<double>')
+    has(Photocurrents, **stamped, laser_on='boolean', currents_a='sequence<double>')
+    has(DetectorLayout, detector_ids='sequence<string>')
     has(ReceiverReadings, **stamped, receiver_ids='sequence<string>',
         g_plus_a='sequence<double>', h_minus_a='sequence<double>')
     has(HeaterCommand, **stamped, section_id='string', heater_id='string', voltage_v='double',

@@ -7,6 +7,7 @@ find_package(std_msgs REQUIRED)
 
 rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/Photocurrents.msg"
+  "msg/DetectorLayout.msg"
   "msg/ReceiverReadings.msg"
   "msg/HeaterCommand.msg"
   "msg/SectionState.msg"

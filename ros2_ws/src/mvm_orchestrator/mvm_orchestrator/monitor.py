@@ -16,16 +16,14 @@ import threading
 from typing import Any, Callable
 
 import numpy as np
-from photonic_interfaces.msg import Photocurrents, ReceiverReadings, SectionState
-from photonic_mesh.structure import ChipStructure, detector_group
+from photonic_interfaces.msg import Photocurrents, SectionState
+from photonic_mesh.structure import ChipStructure
 from photonic_ros import names, qos
 from rclpy.executors import Executor
 from rclpy.node import Node
 from rclpy.task import Future
 
 from .analysis import Reading
-
-RECEIVER_FIELDS = ('g_plus_a', 'g_minus_a', 'h_plus_a', 'h_minus_a')
 
 
 @dataclass
@@ -41,10 +39,10 @@ class _Collection:
 
 
 class MeshMonitor(Node):
-    """Subscribes to every section's state, the output detectors and the receivers.
+    """Subscribes to every section's state and to the chip's photocurrents.
 
-    With ``all_detectors`` it reads every detector group (what a bring-up
-    needs), at the cost of one message per MZI and sample more.
+    Each sample gives the output detectors and the receivers' diodes; with
+    ``all_detectors`` also every transparent detector (what a bring-up needs).
     """
 
     def __init__(self, structure: ChipStructure, pr_window: int = 10,
@@ -62,16 +60,13 @@ class MeshMonitor(Node):
         self.latest_sample = -1
         self.latest_stamp_ns = 0
         self.sample_period_s = 0.0
-        outputs = structure.output_detectors
-        self._output_slot = {d: m for m, d in enumerate(outputs)}
-        self._pending: dict[int, dict[str, Any]] = {}
-        transparent = structure.detector_ids[:structure.n_transparent]
-        self._all_slot = ({d: k for k, d in enumerate(transparent)} if all_detectors else {})
-        self._groups = sorted({detector_group(d) for d in outputs + tuple(self._all_slot)})
-        self._dark_all = np.zeros(len(self._all_slot))
-        self._receiver_ids = structure.receiver_ids
-        self._dark_outputs = np.zeros(len(outputs))
-        self._dark_receivers = np.zeros((4, len(self._receiver_ids)))
+        self._outputs, receivers = structure.reading_indices()
+        self._receivers = receivers.T   # (4, n_receivers): gp, gm, hp, hm
+        self._n_detectors = len(structure.detector_ids)
+        self._n_all = structure.n_transparent if all_detectors else 0
+        self._dark_all = np.zeros(self._n_all)
+        self._dark_outputs = np.zeros(len(self._outputs))
+        self._dark_receivers = np.zeros(self._receivers.shape)
         self.dark_count = 0
         self._collections: list[_Collection] = []
         self._waiters: list[tuple[Callable[[], bool], Future]] = []
@@ -79,12 +74,8 @@ class MeshMonitor(Node):
             self.create_subscription(
                 SectionState, names.section_state(section_id),
                 lambda msg, s=section_id: self._on_state(s, msg), qos.TELEMETRY)
-        for group in self._groups:
-            self.create_subscription(Photocurrents, names.photocurrents(group),
-                                     self._on_photocurrents, qos.LOCKSTEP)
-        if self._receiver_ids:
-            self.create_subscription(ReceiverReadings, names.RECEIVERS, self._on_receivers,
-                                     qos.LOCKSTEP)
+        self.create_subscription(Photocurrents, names.PHOTOCURRENTS, self._on_photocurrents,
+                                 qos.LOCKSTEP)
 
     def set_waker(self, wake: Callable[[], None]) -> None:
         """Call ``wake`` after resolving a future (wakes the orchestrator's executor)."""
@@ -159,56 +150,29 @@ class MeshMonitor(Node):
         self._check_waiters()
 
     def _on_photocurrents(self, message: Photocurrents) -> None:
-        pairs = list(zip(message.detector_ids, message.currents_a))
-        slots = {self._output_slot[d]: c for d, c in pairs if d in self._output_slot}
-        every = {self._all_slot[d]: c for d, c in pairs if d in self._all_slot}
-        self._merge(message.sample, message.laser_on, message.header.stamp, outputs=slots,
-                    detectors=every)
-
-    def _on_receivers(self, message: ReceiverReadings) -> None:
-        index = {r: i for i, r in enumerate(message.receiver_ids)}
-        order = [index[r] for r in self._receiver_ids]
-        diodes = np.array([np.asarray(getattr(message, f))[order] for f in RECEIVER_FIELDS])
-        self._merge(message.sample, message.laser_on, message.header.stamp, receivers=diodes)
-
-    def _merge(self, sample: int, laser_on: bool, stamp: Any,
-               outputs: dict[int, float] | None = None,
-               receivers: np.ndarray | None = None,
-               detectors: dict[int, float] | None = None) -> None:
+        values = np.asarray(message.currents_a)
+        if len(values) != self._n_detectors:
+            self.get_logger().error(
+                f'malformed reading of sample {message.sample}: {len(values)} currents, the chip '
+                f'has {self._n_detectors} detectors; ignored', throttle_duration_sec=5.0)
+            return
+        sample, laser_on, stamp = int(message.sample), bool(message.laser_on), \
+            message.header.stamp
+        currents, rx, every = values[self._outputs], values[self._receivers], values[:self._n_all]
         finished: list[tuple[Future, Reading]] = []
         with self._lock:
-            entry = self._pending.setdefault(sample, {'outputs': {}, 'receivers': None,
-                                                      'detectors': {}, 'laser_on': laser_on})
-            if outputs:
-                entry['outputs'].update(outputs)
-            if detectors:
-                entry['detectors'].update(detectors)
-            if receivers is not None:
-                entry['receivers'] = receivers
-            complete = (len(entry['outputs']) == len(self._output_slot)
-                        and len(entry['detectors']) == len(self._all_slot)
-                        and (entry['receivers'] is not None or not self._receiver_ids))
-            if not complete:
-                return
-            del self._pending[sample]
-            for old in [k for k in self._pending if k < sample - 1000]:
-                del self._pending[old]
             stamp_ns = stamp.sec * 1_000_000_000 + stamp.nanosec
             if sample > self.latest_sample:
                 if self.latest_sample >= 0 and sample == self.latest_sample + 1:
                     self.sample_period_s = (stamp_ns - self.latest_stamp_ns) * 1e-9
                 self.latest_sample, self.latest_stamp_ns = sample, stamp_ns
-            currents = np.array([entry['outputs'][m] for m in range(len(self._output_slot))])
-            rx = (entry['receivers'] if entry['receivers'] is not None
-                  else np.zeros((4, 0)))
-            every = np.array([entry['detectors'][k] for k in range(len(self._all_slot))])
-            if not entry['laser_on']:
+            if not laser_on:
                 self.dark_count += 1
                 self._dark_outputs += (currents - self._dark_outputs) / self.dark_count
                 self._dark_receivers += (rx - self._dark_receivers) / self.dark_count
                 self._dark_all += (every - self._dark_all) / self.dark_count
             for collection in list(self._collections):
-                if sample <= collection.after or entry['laser_on'] != collection.laser_on:
+                if sample <= collection.after or laser_on != collection.laser_on:
                     continue
                 collection.outputs.append(currents)
                 collection.receivers.append(rx)

@@ -55,8 +55,8 @@ def parameter_table() -> list[tuple[str, Any, Any]]:
             'Most light the laser may put into the chip (W), as the chip allows.',
             float_range=(1e-6, 1.0))),
         ('characterisation', False, descriptor(
-            'Read every detector group so the characterise service can run (one more '
-            'message per MZI and sample for the orchestrator).', read_only=True)),
+            'Keep every transparent detector of each sample so the characterise service can '
+            'run (without it, only the outputs and the receivers).', read_only=True)),
         ('acquisition', 'global', descriptor(
             "How a program locks a mesh chip: 'global', every loop at once on one "
             "calibration vector (the paper); 'columns', one column at a time, each on its "

@@ -6,12 +6,12 @@ A thin wrapper around ``photonic_mesh.chip``: the node holds one seeded
 publishes what its detectors read. All topic and service names come from
 ``photonic_ros.names`` and all QoS profiles from ``photonic_ros.qos``.
 
-Topics (``<group>`` is a detector group of ``ChipStructure.detector_groups``:
-``gen_r0`` and ``inputs`` for the input stage, ``mzi_c<col>_r<row>`` per MZI):
+Topics:
 
-* out: ``/chip/<group>/photocurrents`` (Photocurrents), ``/chip/receivers``
-  (ReceiverReadings), ``/chip/ground_truth`` (GroundTruth, evaluation only,
-  every ``truth_every`` samples and the last),
+* out: ``/chip/photocurrents`` (Photocurrents: every detector, one message
+  a sample), ``/chip/detectors`` (DetectorLayout, latched: their ids, in
+  order), ``/chip/receivers`` (ReceiverReadings), ``/chip/ground_truth``
+  (GroundTruth, evaluation only, every ``truth_every`` samples and the last),
   ``/clock`` (lockstep only) and ``/diagnostics`` (about once a wall second);
 * in: ``/mesh/<section_id>/heater_command`` (HeaterCommand) for every heater
   that has a section loop, checked by ``commands.CommandCheck`` (future, stale
@@ -44,7 +44,8 @@ from typing import Any, Callable, Sequence
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray
 import numpy as np
-from photonic_interfaces.msg import GroundTruth, HeaterCommand, Photocurrents, ReceiverReadings
+from photonic_interfaces.msg import (DetectorLayout, GroundTruth, HeaterCommand,
+                                     Photocurrents, ReceiverReadings)
 from photonic_interfaces.srv import GetHeaterVoltages, InjectDisturbance, SetInputVector
 from photonic_mesh.chip import make_chip
 from photonic_mesh.structure import ChipStructure, make_structure
@@ -149,9 +150,8 @@ class ChipNode(ChipServices, Node):
                 HeaterCommand, names.heater_command(section_id),
                 partial(self._on_heater_command, section_id), qos.LOCKSTEP)
             for section_id in self._section_heater}
-        self._connections = Connections(self, structure, self._command_subscriptions,
-                                        {**self._group_publishers,
-                                         'receivers': self._receiver_publisher})
+        self._connections = Connections(self, self._command_subscriptions,
+                                        self._photocurrents_publisher)
         self._recorded_subscription = None
         if self._lockstep:
             self._recorded_subscription = self.create_subscription(
@@ -186,7 +186,7 @@ class ChipNode(ChipServices, Node):
             self._sample_timer = self.create_timer(self._dt, self._on_sample_timer,
                                                    clock=self._steady)
         self.get_logger().info(
-            f'{self._describe()}: {len(self._group_publishers)} detector groups, '
+            f'{self._describe()}: {len(self._messages.layout.detector_ids)} detectors, '
             f'{len(self._section_heater)} heater command topics, {value("clock_mode")} at '
             f'{self._sample_rate_hz:g} Hz, {self._dark_samples} dark samples, '
             f'profile {value("noise_profile")}, seed {value("seed")}')
@@ -253,10 +253,11 @@ class ChipNode(ChipServices, Node):
     # Publishers -------------------------------------------------------------
     def _make_publishers(self, structure: ChipStructure) -> None:
         self._messages = SampleMessages(structure)
-        self._group_publishers = {
-            group: self.create_publisher(Photocurrents, names.photocurrents(group),
-                                         qos.LOCKSTEP_PUB)
-            for group in self._messages.groups}
+        self._photocurrents_publisher = self.create_publisher(
+            Photocurrents, names.PHOTOCURRENTS, qos.LOCKSTEP_PUB)
+        self._layout_publisher = self.create_publisher(DetectorLayout, names.DETECTORS,
+                                                       qos.LATCHED)
+        self._layout_publisher.publish(self._messages.layout)
         self._receiver_publisher = self.create_publisher(ReceiverReadings, names.RECEIVERS,
                                                          qos.LOCKSTEP_PUB)
         self._truth_publisher = self.create_publisher(GroundTruth, names.GROUND_TRUTH,
@@ -305,9 +306,9 @@ class ChipNode(ChipServices, Node):
         if self._clock_publisher is not None:
             self._clock_publisher.publish(ClockMessage(clock=stamp))
         messages = self._messages
-        for group, publisher in self._group_publishers.items():
-            if not self._lost('readings'):
-                publisher.publish(messages.group(group, currents, sample, laser_on, stamp))
+        if not self._lost('readings'):
+            self._photocurrents_publisher.publish(
+                messages.photocurrents(currents, sample, laser_on, stamp))
         if not self._lost('readings'):
             self._receiver_publisher.publish(messages.receivers(currents, sample, laser_on,
                                                                 stamp))
@@ -418,22 +419,22 @@ class ChipNode(ChipServices, Node):
             self._sample_timer.reset()
 
     def unconnected(self) -> tuple[tuple[str, ...], tuple[str, ...]]:
-        """Return expected sections lacking a command publisher, groups lacking readers."""
-        sections, groups = self._connections.unconnected(self._book.expected)
+        """Return expected sections lacking a command publisher, topics lacking readers."""
+        sections, topics = self._connections.unconnected(self._book.expected)
         if self._truth_publisher.get_subscription_count() < self._wait_for_observers:
-            groups += (names.GROUND_TRUTH,)
-        return sections, groups
+            topics += (names.GROUND_TRUTH,)
+        return sections, topics
 
     def _on_startup_poll(self) -> None:
-        sections, groups = self.unconnected()
+        sections, topics = self.unconnected()
         waited = time.monotonic() - self._created_s
-        if sections or groups:
+        if sections or topics:
             if waited < self._startup_timeout_s:
                 return
             self.get_logger().warning(
                 f'started after {waited:.1f} s (startup_timeout_s) with sections missing: '
-                f'{list_ids(sections) or "none"}; detector groups with too few readers: '
-                f'{list_ids(groups) or "none"}')
+                f'{list_ids(sections) or "none"}; topics with too few readers: '
+                f'{list_ids(topics) or "none"}')
         else:
             self.get_logger().info(f'all {len(self._book.expected)} expected sections connected '
                                    f'after {waited:.2f} s: publishing sample 0')
@@ -494,13 +495,13 @@ class ChipNode(ChipServices, Node):
         start, stepped = self._rate_window
         rate = (self.samples_stepped - stepped) / max(now - start, 1e-9)
         self._rate_window = (now, self.samples_stepped)
-        sections, groups = self.unconnected()
+        sections, topics = self.unconnected()
         return ChipReport(
             kind=self._kind, description=self._describe(), lockstep=self._lockstep,
             started=self._started, finished=self._finished, sample=self._book.sample,
             samples_stepped=self.samples_stepped, samples_per_s=rate,
             sample_rate_hz=self._sample_rate_hz, lockstep_timeouts=self.lockstep_timeouts,
-            missing_sections=sections, short_groups=groups,
+            missing_sections=sections, short_topics=topics,
             missing_at_last_timeout=self._last_timeout_missing,
             holding_sections=tuple(s for s in self._book.expected if s in self._book.holding),
             rejected_commands=self._commands.rejected, future_commands=self._commands.future,

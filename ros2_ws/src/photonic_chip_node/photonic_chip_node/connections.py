@@ -1,8 +1,8 @@
 """Whether the graph connects the chip to every section it waits for, before sample 0.
 
 A section is connected when its heater command publisher has matched the
-chip's subscription and each of its processes reads every detector group
-the section needs. The graph is asked through the node's
+chip's subscription and its process reads ``/chip/photocurrents`` once for
+each of its sections. The graph is asked through the node's
 ``get_publishers_info_by_topic`` and ``get_subscriptions_info_by_topic``
 only when a match count changes.
 """
@@ -12,7 +12,6 @@ from __future__ import annotations
 from collections import Counter
 from typing import Any, Iterable, Mapping
 
-from photonic_mesh.structure import ChipStructure
 from photonic_ros import names
 
 # A DDS participant (process): the GUID prefix of an endpoint's GID.
@@ -24,46 +23,37 @@ def participant(endpoint: Any) -> Participant:
     return tuple(endpoint.endpoint_gid[:12])
 
 
-def section_groups(structure: ChipStructure) -> dict[str, tuple[str, ...]]:
-    """Detector groups each section reads (``ChipStructure.section_groups``)."""
-    return {wiring.section_id: tuple(sorted(structure.section_groups(wiring)))
-            for wiring in structure.all_sections}
-
-
 class Connections:
     """What the graph still lacks for the chip's expected sections.
 
     ``graph`` is the chip node; ``command_subscriptions`` maps each section
-    to the chip's subscription of its heater commands, ``group_publishers``
-    each detector group (and ``receivers``) to the chip's publisher of it.
+    to the chip's subscription of its heater commands; ``readings`` is the
+    chip's publisher of the photocurrents every section reads.
     """
 
-    def __init__(self, graph: Any, structure: ChipStructure,
-                 command_subscriptions: Mapping[str, Any],
-                 group_publishers: Mapping[str, Any]) -> None:
+    def __init__(self, graph: Any, command_subscriptions: Mapping[str, Any],
+                 readings: Any) -> None:
         self._graph = graph
-        self._section_groups = section_groups(structure)
         self._command_subscriptions = command_subscriptions
-        self._group_publishers = group_publishers
-        self._read_at: dict[str, tuple[Any, ...]] = {}  # what _read_by last said yes to
+        self._readings = readings
+        self._read_at: tuple[Any, ...] | None = None  # what _read_by last said yes to
         self._commanders_at: dict[str, tuple[int, set[Participant]]] = {}
 
     def unconnected(self, expected: Iterable[str]) -> tuple[tuple[str, ...], tuple[str, ...]]:
-        """Return expected sections lacking a command publisher, groups lacking readers."""
+        """Return expected sections lacking a command publisher, topics lacking readers."""
         expected = tuple(expected)
         sections = tuple(s for s in expected
                          if self._command_subscriptions[s].get_publisher_count() < 1)
-        needed: dict[str, Counter[Participant]] = {}  # group -> readers per process
-        unknown: set[str] = set()  # groups of a section whose commander the graph lacks
+        readers: Counter[Participant] = Counter()  # the photocurrents' readers per process
+        known = True  # every connected section's commanding process is known
         for section in expected:
-            commanders = self._commanders(section) if section not in sections else set()
-            for group in self._section_groups[section]:
-                needed.setdefault(group, Counter()).update(commanders or ())
-                if commanders is None:
-                    unknown.add(group)
-        groups = tuple(g for g, readers in needed.items() if g in self._group_publishers
-                       and (g in unknown or not self._read_by(g, readers)))
-        return sections, groups
+            if section in sections:
+                continue
+            commanders = self._commanders(section)
+            known = known and commanders is not None
+            readers.update(commanders or ())
+        short = expected and (not known or not self._read_by(readers))
+        return sections, (names.PHOTOCURRENTS,) if short else ()
 
     def _commanders(self, section: str) -> set[Participant] | None:
         """Return the processes (participants) that publish the section's heater commands.
@@ -80,8 +70,8 @@ class Connections:
             cached = self._commanders_at[section] = (count, {participant(e) for e in seen})
         return cached[1]
 
-    def _read_by(self, group: str, readers: Counter[Participant]) -> bool:
-        """Whether each process in ``readers`` subscribes to ``group`` that many times.
+    def _read_by(self, readers: Counter[Participant]) -> bool:
+        """Whether each process in ``readers`` reads the photocurrents that many times.
 
         Its sections' processes are those that publish their commands; the
         writer must also have matched every subscriber the graph shows. The
@@ -93,15 +83,14 @@ class Connections:
         """
         if not readers:
             return False
-        publisher = self._group_publishers[group]
-        count = publisher.get_subscription_count()
+        count = self._readings.get_subscription_count()
         key = (count, frozenset(readers.items()))
-        if self._read_at.get(group) == key:
+        if self._read_at == key:
             return True
-        seen = self._graph.get_subscriptions_info_by_topic(publisher.topic_name)
+        seen = self._graph.get_subscriptions_info_by_topic(self._readings.topic_name)
         have = Counter(participant(e) for e in seen)
         if count >= len(seen) and all(have[p] >= n for p, n in readers.items()):
-            self._read_at[group] = key
+            self._read_at = key
             return True
         return False
 

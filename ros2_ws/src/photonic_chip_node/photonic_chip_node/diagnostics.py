@@ -24,7 +24,7 @@ class ChipReport:
     sample_rate_hz: float
     lockstep_timeouts: int
     missing_sections: tuple[str, ...]
-    short_groups: tuple[str, ...]
+    short_topics: tuple[str, ...]
     missing_at_last_timeout: tuple[str, ...]
     holding_sections: tuple[str, ...]
     rejected_commands: int
@@ -39,7 +39,7 @@ class ChipReport:
         """Return the report as a DiagnosticStatus: WARN when anything is missing or bad."""
         level = DiagnosticStatus.OK
         problems = []
-        if self.missing_sections or self.short_groups:
+        if self.missing_sections or self.short_topics:
             level = DiagnosticStatus.WARN
             problems.append(f'{len(self.missing_sections)} sections missing')
         if self.lockstep_timeouts:
@@ -77,7 +77,7 @@ class ChipReport:
             'missing sections': list_ids(self.missing_sections) or 'none',
             'missing at last timeout': list_ids(self.missing_at_last_timeout) or 'none',
             'holding sections': list_ids(self.holding_sections) or 'none',
-            'detector groups short of readers': list_ids(self.short_groups) or 'none',
+            'topics short of readers': list_ids(self.short_topics) or 'none',
             'rejected commands': str(self.rejected_commands),
             'future commands': str(self.future_commands),
             'stale commands': str(self.stale_commands),

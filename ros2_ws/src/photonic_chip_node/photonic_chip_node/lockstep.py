@@ -1,8 +1,8 @@
 """Lockstep bookkeeping of the chip: the sample counter and what stepping on waits for.
 
 The protocol (``clock_mode: lockstep``, deterministic): the chip publishes
-sample ``k`` (``/clock`` at ``t_k = k / sample_rate_hz``, then every
-detector group, the receivers and the ground truth), then waits until every
+sample ``k`` (``/clock`` at ``t_k = k / sample_rate_hz``, then the
+photocurrents, the receivers and the ground truth), then waits until every
 expected section has answered with a HeaterCommand whose ``sample`` is
 ``k``, or until ``lockstep_timeout_s`` of wall time has passed (a warning and
 a counted timeout). Then it applies the latest voltage of every heater, steps

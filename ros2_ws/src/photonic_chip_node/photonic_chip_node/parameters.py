@@ -61,7 +61,7 @@ RUNTIME_PARAMETERS: dict[str, tuple[Any, str, bool, Any, Any]] = {
                              False, None, (0.001, 600.0)),
     'startup_timeout_s': (30.0, 'lockstep: longest wall time (s) to wait, before sample 0, '
                           'until every expected section is connected (its heater command '
-                          'publisher matched, its detector groups subscribed)', False, None,
+                          'publisher matched, its process reading the photocurrents)', False, None,
                           (0.0, 600.0)),
     'expected_sections': ([ALL_SECTIONS], "section ids the lockstep waits for; ['*'] means "
                           'every section of the chip, an empty list none', False, None, None),

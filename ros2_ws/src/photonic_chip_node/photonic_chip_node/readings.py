@@ -1,4 +1,4 @@
-"""The chip's messages of one sample: detector groups, receivers and ground truth.
+"""The chip's messages of one sample: photocurrents, receivers and ground truth.
 
 Pure: built once from the chip's structure and refilled from each step's
 currents; the node only publishes them.
@@ -8,27 +8,22 @@ from __future__ import annotations
 
 from builtin_interfaces.msg import Time
 import numpy as np
-from photonic_interfaces.msg import GroundTruth, Photocurrents, ReceiverReadings
+from photonic_interfaces.msg import DetectorLayout, GroundTruth, Photocurrents, ReceiverReadings
 from photonic_mesh.chip import Chip
 from photonic_mesh.structure import ChipStructure
 from photonic_ros.receivers import RECEIVER_FIELDS
 
 
 class SampleMessages:
-    """Photocurrents of every detector group and the receivers' readings of a sample.
+    """The chip's photocurrents message and the receivers' readings of a sample.
 
-    ``groups`` lists the detector groups in publication order (the
-    receivers, which have a message of their own, are not among them).
+    ``layout`` names the photocurrents' detectors, in their order (latched).
     """
 
     def __init__(self, structure: ChipStructure) -> None:
         ids = structure.detector_ids
-        # One message per group, refilled every sample (publish copies it); a
-        # group also carries the detectors its sections read from upstream.
-        self._groups = {
-            group: (np.array(indices, dtype=np.int64),
-                    Photocurrents(detector_ids=[ids[i] for i in indices]))
-            for group, indices in structure.reading_groups().items() if group != 'receivers'}
+        self.layout = DetectorLayout(detector_ids=list(ids))
+        self._photocurrents = Photocurrents()  # refilled every sample: publish copies it
         receivers: dict[str, dict[str, int]] = {}
         for index in structure.detector_groups().get('receivers', ()):
             receiver_id, diode = ids[index].rsplit('_', 1)
@@ -38,18 +33,13 @@ class SampleMessages:
             (field, np.array([receivers[r][diode] for r in receivers], dtype=np.int64))
             for diode, field in RECEIVER_FIELDS]
 
-    @property
-    def groups(self) -> tuple[str, ...]:
-        """Return the detector groups with a Photocurrents message each."""
-        return tuple(self._groups)
-
-    def group(self, group: str, currents: np.ndarray, sample: int, laser_on: bool,
-              stamp: Time) -> Photocurrents:
-        """Return ``group``'s message of a sample, refilled from the chip's ``currents``."""
-        indices, message = self._groups[group]
+    def photocurrents(self, currents: np.ndarray, sample: int, laser_on: bool,
+                      stamp: Time) -> Photocurrents:
+        """Return the sample's photocurrents message, refilled from the chip's ``currents``."""
+        message = self._photocurrents
         message.sample = sample
         message.laser_on = laser_on
-        message.currents_a = currents[indices].tolist()
+        message.currents_a = currents.tolist()
         message.header.stamp = stamp
         return message
 

@@ -3,12 +3,13 @@
 from functools import partial
 from pathlib import Path
 import time
+from types import SimpleNamespace
 
 from diagnostic_msgs.msg import DiagnosticArray
 import numpy as np
 from photonic_chip_node.chip_node import ChipNode
-from photonic_chip_node.connections import section_groups
-from photonic_interfaces.msg import GroundTruth, HeaterCommand, Photocurrents, ReceiverReadings
+from photonic_interfaces.msg import (DetectorLayout, GroundTruth, HeaterCommand,
+                                     Photocurrents, ReceiverReadings)
 from photonic_ros import names, qos
 from photonic_ros.runner import make_executor
 from rclpy.node import Node
@@ -21,17 +22,24 @@ ROOT = Path(__file__).resolve().parent.parent
 
 
 class Observer(Node):
-    """Records everything the chip publishes and calls its services."""
+    """Records everything the chip publishes and calls its services.
+
+    ``readings`` keeps each detector group's part of the chip's photocurrents.
+    """
 
     def __init__(self, context, structure):
         super().__init__('observer', context=context)
-        self.groups = [g for g in structure.detector_groups() if g != 'receivers']
+        self._indices = {g: indices for g, indices in structure.detector_groups().items()
+                         if g != 'receivers'}
+        self.groups = list(self._indices)
         self.readings = {group: [] for group in self.groups}
+        self.photocurrents, self.layouts = [], []
         self.receivers, self.truth, self.clock, self.diagnostics = [], [], [], []
         self.received_s = []
-        for group in self.groups:
-            self.create_subscription(Photocurrents, names.photocurrents(group),
-                                     partial(self._on_reading, group), qos.LOCKSTEP)
+        self.create_subscription(Photocurrents, names.PHOTOCURRENTS, self._on_reading,
+                                 qos.LOCKSTEP)
+        self.create_subscription(DetectorLayout, names.DETECTORS, self.layouts.append,
+                                 qos.LATCHED)
         self.create_subscription(ReceiverReadings, names.RECEIVERS, self.receivers.append,
                                  qos.LOCKSTEP)
         self.create_subscription(GroundTruth, names.GROUND_TRUTH, self._on_truth, qos.TELEMETRY)
@@ -39,8 +47,12 @@ class Observer(Node):
         self.create_subscription(DiagnosticArray, names.DIAGNOSTICS, self.diagnostics.append,
                                  qos.TELEMETRY)
 
-    def _on_reading(self, group, message):
-        self.readings[group].append(message)
+    def _on_reading(self, message):
+        self.photocurrents.append(message)
+        for group, indices in self._indices.items():
+            self.readings[group].append(SimpleNamespace(
+                sample=message.sample, laser_on=message.laser_on, header=message.header,
+                currents_a=[message.currents_a[i] for i in indices]))
 
     def _on_truth(self, message):
         self.truth.append(message)
@@ -64,8 +76,8 @@ class Observer(Node):
 class FakeController(Node):
     """Answers each lockstep sample of its sections with fixed voltages.
 
-    Like a section controller it subscribes to every detector group its
-    section reads; with ``auto`` it answers a sample once all of them carried it.
+    Like a section controller each section subscribes to the chip's
+    photocurrents; with ``auto`` it answers each sample's reading.
     """
 
     def __init__(self, context, structure, voltages, auto=True, read=True):
@@ -73,31 +85,27 @@ class FakeController(Node):
         self.voltages = dict(voltages)
         self.auto = auto
         self.silent = set()   # sections that read but do not answer
-        self.groups = {s: section_groups(structure)[s] for s in self.voltages}
-        self.seen = {s: {} for s in self.voltages}
+        self.seen = {s: -1 for s in self.voltages}
         self.publishers_ = {s: self.create_publisher(HeaterCommand, names.heater_command(s),
                                                      qos.LOCKSTEP) for s in self.voltages}
         if read:
             self.read_chip()
 
     def read_chip(self):
-        for section, groups in self.groups.items():
-            for group in groups:
-                kind, topic = ((ReceiverReadings, names.RECEIVERS) if group == 'receivers'
-                               else (Photocurrents, names.photocurrents(group)))
-                self.create_subscription(kind, topic, partial(self._on_reading, section, group),
-                                         qos.LOCKSTEP)
+        for section in self.voltages:
+            self.create_subscription(Photocurrents, names.PHOTOCURRENTS,
+                                     partial(self._on_reading, section), qos.LOCKSTEP)
 
-    def _on_reading(self, section, group, message):
-        self.seen[section][group] = message.sample
-        if self.auto and section not in self.silent and self.has_read(section, message.sample):
+    def _on_reading(self, section, message):
+        self.seen[section] = message.sample
+        if self.auto and section not in self.silent:
             self.answer(section, message.sample)
 
     def has_read(self, section, sample):
-        return all(self.seen[section].get(g) == sample for g in self.groups[section])
+        return self.seen[section] == sample
 
     def latest(self):
-        return min(min(seen.values(), default=-1) for seen in self.seen.values())
+        return min(self.seen.values())
 
     def answer(self, section, sample, voltage=None):
         volts = self.voltages[section] if voltage is None else voltage

@@ -46,15 +46,14 @@ def test_lockstep_paper_chip_steps_only_when_every_section_answered(graph):
 
     # /clock advances by 1 / sample_rate_hz and stamps every sample's readings.
     assert [stamp_ns(m.clock) for m in observer.clock] == [k * 10 ** 6 for k in range(8)]
-    # The MZI's group carries the A detectors too: its phi section reads them.
-    for group, ids in (('gen_r0', ['gen_r0_a1', 'gen_r0_a2']),
-                       ('mzi_c0_r0', ['mzi_c0_r0_b2', 'mzi_c0_r0_c1', 'mzi_c0_r0_c2',
-                                      'gen_r0_a1', 'gen_r0_a2'])):
+    # One message a sample with every detector's current, in the latched layout's order.
+    assert [list(m.detector_ids) for m in observer.layouts] == [list(structure.detector_ids)]
+    messages = observer.photocurrents
+    assert [m.sample for m in messages] == list(range(8))
+    assert all(len(m.currents_a) == len(structure.detector_ids) for m in messages)
+    assert [stamp_ns(m.header.stamp) for m in messages] == [k * 10 ** 6 for k in range(8)]
+    for group in ('gen_r0', 'mzi_c0_r0'):
         messages = observer.readings[group]
-        assert [m.sample for m in messages] == list(range(8))
-        assert all(list(m.detector_ids) == ids and len(m.currents_a) == len(ids)
-                   for m in messages)
-        assert [stamp_ns(m.header.stamp) for m in messages] == [k * 10 ** 6 for k in range(8)]
         assert [m.laser_on for m in messages] == [False, False] + [True] * 6
         # Dark samples read about 30 pA, lit ones nA.
         assert all(max(m.currents_a) < 1e-10 for m in messages[:2])
@@ -170,26 +169,23 @@ def other_process():
     context.try_shutdown()
 
 
-def test_other_readers_of_the_detector_groups_do_not_stand_in_for_a_sections(
+def test_other_readers_of_the_photocurrents_do_not_stand_in_for_a_sections(
         graph, other_process):
-    """A recorder or the orchestrator reading a group does not make the chip start early."""
+    """A recorder or the orchestrator reading the chip does not make the chip start early."""
     structure = make_structure('paper')
     others = other_process('other_reader')  # its subscriptions need no spinning
-    groups = ('gen_r0', 'mzi_c0_r0')
-    for group in groups:
-        for _ in range(2):  # as many subscriptions as there are sections reading the group
-            others.create_subscription(Photocurrents, names.photocurrents(group),
-                                       lambda message: None, qos.LOCKSTEP)
+    for _ in PAPER_VOLTAGES:  # as many subscriptions as there are sections
+        others.create_subscription(Photocurrents, names.PHOTOCURRENTS, lambda message: None,
+                                   qos.LOCKSTEP)
     controller = graph.add(FakeController(graph.context, structure, PAPER_VOLTAGES,
                                           read=False))
     chip = graph.chip(chip='paper', lockstep_timeout_s=10.0, startup_timeout_s=10.0,
                       max_samples=5)
-    writers = [p for p in chip.publishers
-               if p.topic_name in {names.photocurrents(g) for g in groups}]
-    assert graph.until(lambda: all(w.get_subscription_count() == 2 for w in writers)
+    writer = next(p for p in chip.publishers if p.topic_name == names.PHOTOCURRENTS)
+    assert graph.until(lambda: writer.get_subscription_count() == len(PAPER_VOLTAGES)
                        and not chip.unconnected()[0])
     assert not graph.until(lambda: chip.samples_stepped > 0, timeout_s=1.0)
-    assert chip.unconnected() == ((), groups)
+    assert chip.unconnected() == ((), (names.PHOTOCURRENTS,))
     controller.read_chip()
     assert graph.until(lambda: chip.samples_stepped == 5)
     assert chip.lockstep_timeouts == 0
@@ -217,7 +213,7 @@ def test_a_commander_the_graph_does_not_show_yet_is_waited_for(graph, monkeypatc
     monkeypatch.setattr(chip, 'get_publishers_info_by_topic',
                         lambda topic: graph_info(topic) if listed else [])
     assert not graph.until(lambda: chip.samples_stepped > 0, timeout_s=1.0)
-    assert chip.unconnected() == ((), ('gen_r0', 'mzi_c0_r0'))
+    assert chip.unconnected() == ((), (names.PHOTOCURRENTS,))
     listed = True
     assert graph.until(lambda: chip.samples_stepped == 5)
 

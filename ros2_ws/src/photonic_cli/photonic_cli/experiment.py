@@ -127,10 +127,9 @@ class GroundTruthLog:
         if self.first_heard is None:
             self.first_heard = time.monotonic()
 
-    def listen(self, node: Any, structure: Any, at_once: bool) -> None:
+    def listen(self, node: Any, at_once: bool) -> None:
         """Subscribe to the ground truth now, or once the chip's first reading arrives."""
         from photonic_interfaces.msg import GroundTruth, Photocurrents
-        from photonic_mesh.structure import detector_group
         from photonic_ros import names, qos
         if at_once:
             node.create_subscription(GroundTruth, names.GROUND_TRUTH, self.on_message,
@@ -143,9 +142,8 @@ class GroundTruthLog:
             if len(subscriptions) == 1:
                 subscriptions.append(node.create_subscription(
                     GroundTruth, names.GROUND_TRUTH, self.on_message, qos.TELEMETRY))
-        group = detector_group(structure.output_detectors[0])
         subscriptions.append(node.create_subscription(
-            Photocurrents, names.photocurrents(group), on_first_reading, qos.LOCKSTEP))
+            Photocurrents, names.PHOTOCURRENTS, on_first_reading, qos.LOCKSTEP))
 
     def fidelities(self, target: np.ndarray, calibration_sample: int) -> dict[str, float]:
         """Fidelity of the latest matrix, free and against the calibrated reference."""
@@ -224,7 +222,7 @@ class Experiment:
         executor = make_executor('single', context)
         executor.add_node(node)
         truth = GroundTruthLog()
-        truth.listen(node, self.config.structure, self.truth_at_start)
+        truth.listen(node, self.truth_at_start)
         progress = Progress(console)
         try:
             progress.show('starting the graph')

@@ -111,6 +111,9 @@ def add_commands(commands: Any) -> None:
             parser.add_argument('--once', action='store_true',
                                 help='print one message and exit (within --timeout)')
             parser.add_argument('--field', help='print only this field, e.g. header.stamp')
+            parser.add_argument('--detectors', help='/chip/photocurrents: print only the '
+                                'currents of these detectors, by id (comma-separated, e.g. '
+                                'mzi_c0_r0_b2,mzi_c0_r0_c1; /chip/detectors lists them)')
         else:
             parser.add_argument('--window', type=int, default=10000,
                                 help='messages the statistics use (default: %(default)s)')

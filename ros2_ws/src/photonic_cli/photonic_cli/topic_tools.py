@@ -11,7 +11,7 @@ import argparse
 import math
 import sys
 import time
-from typing import Any
+from typing import Any, Callable
 
 from .session import (cli_command, full_name, name_lines, print_lines, Session,
                       silence_stdout, ToolError)
@@ -119,17 +119,22 @@ def _qos(session: Session, topic: str, args: argparse.Namespace, depth: int,
 
 @cli_command
 def topic_echo(args: argparse.Namespace) -> int:
-    """``photonic topic echo TOPIC [TYPE] [--once] [--field a.b]``: YAML, ``---`` between."""
+    """``photonic topic echo TOPIC [TYPE] [--once] [--field a.b | --detectors IDS]``: YAML."""
     from .messages import field_path, get_field, get_interface, to_yaml
     topic = full_name(args.topic)
     if args.message_type:  # bad input fails before any waiting
         named = get_interface(args.message_type)
         if args.field:
             field_path(named, args.field)
+    if args.detectors and args.field:
+        raise ToolError('--detectors and --field cannot be combined: name one')
     with Session() as session:
         deadline = session.start + args.timeout
         message_class = _topic_class(session, topic, args.message_type, deadline)
         fields = field_path(message_class, args.field) if args.field else []
+        show = get_field
+        if args.detectors:
+            show = _detector_view(session, message_class, args.detectors, deadline)
         received = []
 
         def on_message(message: Any) -> None:
@@ -137,7 +142,7 @@ def topic_echo(args: argparse.Namespace) -> int:
                 return
             received.append(True)
             try:
-                sys.stdout.write(to_yaml(get_field(message, fields)) + '---\n')
+                sys.stdout.write(to_yaml(show(message, fields)) + '---\n')
                 sys.stdout.flush()
             except BrokenPipeError:
                 silence_stdout()
@@ -151,6 +156,35 @@ def topic_echo(args: argparse.Namespace) -> int:
             while not session.stop.stop:
                 session.executor.spin_once(timeout_sec=0.1)
     return 0
+
+
+def _detector_view(session: Session, message_class: Any, detectors: str,
+                   deadline: float) -> Callable[[Any, Any], dict[str, Any]]:
+    """Return what ``--detectors`` prints of a photocurrents message: sample, laser, currents.
+
+    The ids are looked up in the chip's latched ``/chip/detectors``.
+    """
+    from photonic_interfaces.msg import DetectorLayout, Photocurrents
+    from photonic_ros import names, qos
+    if message_class is not Photocurrents:
+        raise ToolError(f'--detectors reads photonic_interfaces/msg/Photocurrents '
+                        f'({names.PHOTOCURRENTS}), not {message_class.__name__}')
+    layouts: list[Any] = []
+    session.node.create_subscription(DetectorLayout, names.DETECTORS, layouts.append,
+                                     qos.LATCHED)
+    if not session.wait(lambda: bool(layouts), max(0.0, deadline - time.monotonic())):
+        raise ToolError(f'no detector layout on {names.DETECTORS}: is the chip running?')
+    slot = {d: k for k, d in enumerate(layouts[-1].detector_ids)}
+    wanted = [d.strip() for d in detectors.split(',') if d.strip()]
+    unknown = [d for d in wanted if d not in slot]
+    if unknown or not wanted:
+        raise ToolError(f'no detector {", ".join(unknown) or "named"} on this chip; its '
+                        f'detectors are {", ".join(slot)}')
+
+    def view(message: Any, _: Any) -> dict[str, Any]:
+        return {'sample': int(message.sample), 'laser_on': bool(message.laser_on),
+                'currents_a': {d: float(message.currents_a[slot[d]]) for d in wanted}}
+    return view
 
 
 class _Rate:

@@ -25,9 +25,8 @@ BEST_EFFORT = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5,
                          durability=DurabilityPolicy.VOLATILE)
 
 
-def photocurrents(sample, group='mzi_c0_r0'):
+def photocurrents(sample):
     message = Photocurrents(sample=sample, laser_on=sample >= 2,
-                            detector_ids=[f'{group}_b2', f'{group}_c1'],
                             currents_a=[1e-9 * sample, 2e-9 + 1e-12 * sample])
     message.header.stamp = Time(sec=0, nanosec=sample * MS)
     return message

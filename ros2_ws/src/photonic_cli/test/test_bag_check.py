@@ -22,7 +22,7 @@ def test_the_golden_bag_is_whole(capsys):
     code, out, err = check(capsys, GOLDEN)
     assert code == 0 and err == '', err
     rows = out.splitlines()
-    assert rows[-1] == '0 messages missing on 7 per-sample topics'
+    assert rows[-1] == '0 messages missing on 6 per-sample topics'
     assert '/chip/ground_truth' in out and '/mesh/gen_r0_psi/heater_command' in out
 
 

@@ -208,7 +208,7 @@ def lockstep_bag(directory, samples=20, answers=True, lost=()):
         late = 15 * MS if sample == 7 else 0
         if sample not in lost:
             messages.append(('/chip/gen_r0/photocurrents', base + 2 + late,
-                             photocurrents(sample, 'gen_r0')))
+                             photocurrents(sample)))
         if answers:
             for index, section in enumerate(SECTIONS):
                 messages.append((f'/mesh/{section}/heater_command', base + 3 + index,

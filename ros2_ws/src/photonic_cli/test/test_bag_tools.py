@@ -43,13 +43,13 @@ def test_the_tool_loads_rclpy_only_in_the_commands_that_need_it(tmp_path):
 
 
 def test_info_lists_what_was_written(tmp_path, capfd):
-    topics = {'/chip/mzi_c0_r0/photocurrents': (PHOTOCURRENTS, qos.LOCKSTEP),
+    topics = {'/chip/photocurrents': (PHOTOCURRENTS, qos.LOCKSTEP),
               '/mesh/fake_a/heater_command': (HEATER_COMMAND, qos.LOCKSTEP),
               '/orchestrator/note': ('std_msgs/msg/String', qos.LATCHED),
               '/unused': ('std_msgs/msg/String', qos.TELEMETRY)}
     messages = []
     for sample in range(30):
-        messages.append(('/chip/mzi_c0_r0/photocurrents', T0 + sample * 10 * MS,
+        messages.append(('/chip/photocurrents', T0 + sample * 10 * MS,
                          photocurrents(sample)))
         if sample % 3 == 0:
             messages.append(('/mesh/fake_a/heater_command', T0 + sample * 10 * MS + 1,
@@ -59,7 +59,7 @@ def test_info_lists_what_was_written(tmp_path, capfd):
     before = snapshot(bag)
 
     info = bag_reader.open_bag(bag)
-    expected = {'/chip/mzi_c0_r0/photocurrents': 30, '/mesh/fake_a/heater_command': 10,
+    expected = {'/chip/photocurrents': 30, '/mesh/fake_a/heater_command': 10,
                 '/orchestrator/note': 1, '/unused': 0}
     assert {t.name: t.count for t in info.topics} == expected == rosbags_counts(bag)
     assert info.message_count == 41

@@ -132,35 +132,6 @@ class ChipStructure:
             groups.setdefault(detector_group(detector_id), []).append(index)
         return {group: tuple(indices) for group, indices in groups.items()}
 
-    def section_groups(self, wiring: SectionWiring) -> dict[str, tuple[int, ...]]:
-        """Return the groups one section reads, with the detector indices it takes from each.
-
-        A receiver's diodes come from the receivers' message; every other
-        detector from one group, its sensor's (a screen section: its first
-        photodetector's), whose message also carries them (``reading_groups``).
-        So a section reads one Photocurrents message per sample.
-        """
-        needed = list(dict.fromkeys([wiring.sensor, *wiring.total, *wiring.amplitude_detectors]))
-        homes = [detector_group(self.detector_ids[i]) for i in needed]
-        primary = next((home for home in homes if home != 'receivers'), 'receivers')
-        groups: dict[str, list[int]] = {}
-        for index, home in zip(needed, homes):
-            groups.setdefault(home if home == 'receivers' else primary, []).append(index)
-        return {group: tuple(indices) for group, indices in groups.items()}
-
-    def reading_groups(self) -> dict[str, tuple[int, ...]]:
-        """Return what each group's message carries: its detectors, then others its sections read.
-
-        A phi section reads the detectors upstream that measure its inputs; its
-        MZI's message carries them too, so each section takes one message a
-        sample instead of three (``section_groups``).
-        """
-        groups = {group: list(indices) for group, indices in self.detector_groups().items()}
-        for wiring in self.all_sections:
-            for group, indices in self.section_groups(wiring).items():
-                groups[group] += [i for i in indices if i not in groups[group]]
-        return {group: tuple(indices) for group, indices in groups.items()}
-
 
 def detector_group(detector_id: str) -> str:
     """Group (and topic name part) of a detector: ``inputs``, ``receivers`` or its MZI."""

@@ -1,4 +1,4 @@
-"""Detector groups: every section reads one Photocurrents message a sample (and the receivers)."""
+"""Detector ids and groups: the order of the chip's photocurrents and what names them."""
 
 import pytest
 
@@ -9,34 +9,32 @@ CHIPS = [('paper', 2, 'clements'), ('mesh', 4, 'clements'), ('mesh', 8, 'clement
 
 
 @pytest.mark.parametrize('kind, n, topology', CHIPS)
-def test_each_section_reads_one_group_which_carries_all_it_needs(kind, n, topology):
+def test_the_groups_split_the_detectors_in_order_and_the_receivers_come_last(kind, n, topology):
     structure = make_structure(kind, n, topology)
-    reading = structure.reading_groups()
-    home = structure.detector_groups()
-    assert set(reading) == set(home)
-    for group, indices in home.items():       # a group's own detectors come first
-        assert reading[group][:len(indices)] == indices
-        assert len(set(reading[group])) == len(reading[group])
+    ids = structure.detector_ids
+    assert len(set(ids)) == len(ids)
+    groups = structure.detector_groups()
+    assert sorted(i for indices in groups.values() for i in indices) == list(range(len(ids)))
+    for group, indices in groups.items():
+        assert list(indices) == sorted(indices)
+        assert all(detector_group(ids[i]) == group for i in indices)
+    receivers = groups.get('receivers', ())
+    assert list(receivers) == list(range(structure.n_transparent, len(ids)))
+
+
+@pytest.mark.parametrize('kind, n, topology', CHIPS)
+def test_every_section_reads_detectors_of_the_chip(kind, n, topology):
+    structure = make_structure(kind, n, topology)
     for wiring in structure.all_sections:
-        groups = structure.section_groups(wiring)
-        assert len([g for g in groups if g != 'receivers']) == 1, wiring.section_id
-        taken = [i for indices in groups.values() for i in indices]
-        needed = {wiring.sensor, *wiring.total, *wiring.amplitude_detectors}
-        assert sorted(taken) == sorted(needed)
-        for group, indices in groups.items():
-            assert set(indices) <= set(reading[group])
-            if group == 'receivers':
-                assert all(detector_group(structure.detector_ids[i]) == 'receivers'
-                           for i in indices)
+        needed = [wiring.sensor, *wiring.total, *wiring.amplitude_detectors]
+        assert all(0 <= i < len(structure.detector_ids) for i in needed), wiring.section_id
 
 
-def test_a_phi_sections_mzi_group_carries_the_detectors_upstream():
+def test_the_reading_indices_name_the_outputs_and_each_receivers_four_diodes():
     structure = make_structure('mesh', 4, 'clements')
     ids = structure.detector_ids
-    carried = [ids[i] for i in structure.reading_groups()['mzi_c1_r1']]
-    assert carried == ['mzi_c1_r1_b2', 'mzi_c1_r1_c1', 'mzi_c1_r1_c2', 'mzi_c0_r0_c2',
-                       'mzi_c0_r2_c1']
-    # A group carries a constant number of extras, whatever the mesh size.
-    big = make_structure('mesh', 16, 'clements')
-    assert max(len(v) for k, v in big.reading_groups().items()
-               if k.startswith('mzi_')) <= 6
+    outputs, receivers = structure.reading_indices()
+    assert [ids[i] for i in outputs] == list(structure.output_detectors)
+    assert receivers.shape == (len(structure.receiver_ids), 4)
+    assert [ids[i] for i in receivers[0]] == [f'{structure.receiver_ids[0]}_{d}'
+                                              for d in ('gp', 'gm', 'hp', 'hm')]

@@ -8,6 +8,9 @@ from typing import Any
 
 CHIP_NAMESPACE = '/chip'
 MESH_NAMESPACE = '/mesh'
+# Every detector's current, one message a sample, in the order of DETECTORS (latched).
+PHOTOCURRENTS = '/chip/photocurrents'
+DETECTORS = '/chip/detectors'
 RECEIVERS = '/chip/receivers'
 GROUND_TRUTH = '/chip/ground_truth'
 SET_INPUT_VECTOR = '/chip/set_input_vector'
@@ -19,11 +22,6 @@ CLOCK = '/clock'
 # rosgraph_msgs/Clock from a recorder: the time up to which it holds every lockstep topic.
 RECORDED = '/chip/recorded'
 DIAGNOSTICS = '/diagnostics'
-
-
-def photocurrents(group: str) -> str:
-    """Topic of one detector group, e.g. ``/chip/mzi_c0_r0/photocurrents``."""
-    return f'{CHIP_NAMESPACE}/{group}/photocurrents'
 
 
 def section_node(section_id: str) -> str:
@@ -59,9 +57,8 @@ def set_power(section_id: str) -> str:
 def lockstep_topics(structure: Any) -> list[str]:
     """Topics with a message per lockstep sample, as ``RECORDED`` reports on them.
 
-    Every detector group's photocurrents, the receivers (if the chip has
-    any) and every section's heater command, for a photonic_mesh ChipStructure.
+    The photocurrents, the receivers (if the chip has any) and every
+    section's heater command, for a photonic_mesh ChipStructure.
     """
-    topics = [photocurrents(g) for g in structure.detector_groups() if g != 'receivers']
-    topics += [RECEIVERS] if structure.receiver_ids else []
+    topics = [PHOTOCURRENTS] + ([RECEIVERS] if structure.receiver_ids else [])
     return topics + [heater_command(s) for s in structure.all_section_ids]

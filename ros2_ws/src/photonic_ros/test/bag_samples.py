@@ -22,7 +22,6 @@ DETECTORS = ['mzi_c0_r0_b2', 'mzi_c0_r0_c1', 'mzi_c0_r0_c2']
 
 def photocurrents(sample, detectors=DETECTORS):
     message = Photocurrents(sample=sample, laser_on=bool(detectors),
-                            detector_ids=list(detectors),
                             currents_a=[1e-9 * (sample + k) for k in range(len(detectors))])
     message.header.stamp.sec, message.header.stamp.nanosec = sample // 10, 7 + sample
     message.header.frame_id = 'chip'

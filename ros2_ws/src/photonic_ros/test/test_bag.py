@@ -76,7 +76,7 @@ def test_qos_yaml_renders_rosbag2_jazzy_offered_profiles():
 
 def test_written_bag_reads_back_the_same_with_rosbags_and_mcap_ros2(tmp_path):
     written = {
-        '/chip/mzi_c0_r0/photocurrents': (PHOTOCURRENTS, qos.LOCKSTEP, [
+        '/chip/photocurrents': (PHOTOCURRENTS, qos.LOCKSTEP, [
             photocurrents(0), photocurrents(1, detectors=[]), photocurrents(2)]),
         '/mesh/mzi_c0_r0_theta/heater_command': (
             'photonic_interfaces/msg/HeaterCommand', qos.LOCKSTEP,

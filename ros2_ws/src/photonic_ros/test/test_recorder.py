@@ -278,13 +278,12 @@ from photonic_ros import qos
 from photonic_ros.bag import BagWriter
 
 writer = BagWriter(sys.argv[1], chunk_size=4096, flush_period_s=3600.0)
-topic = '/chip/mzi_c0_r0/photocurrents'
+topic = '/chip/photocurrents'
 writer.add_topic(topic, 'photonic_interfaces/msg/Photocurrents', qos.LOCKSTEP)
 sample = 0
 deadline = time.monotonic() + 60.0  # the test kills this process long before
 while time.monotonic() < deadline:
     writer.write(topic, Photocurrents(sample=sample, laser_on=True,
-                                      detector_ids=['b2', 'c1', 'c2'],
                                       currents_a=[1e-9, 2e-9, 3e-9 * sample]),
                  time.time_ns())
     sample += 1
@@ -415,18 +414,18 @@ def test_sigkilled_writer_leaves_a_bag_that_recover_makes_whole(tmp_path):
     # Before recovery: metadata.yaml describes data on disk, the tail is readable.
     metadata, _ = load_metadata(directory)
     assert metadata['message_count'] >= flushed
-    on_disk = read_counts(directory)['/chip/mzi_c0_r0/photocurrents']
+    on_disk = read_counts(directory)['/chip/photocurrents']
     assert on_disk >= metadata['message_count']
 
     report = recover(directory)
     assert not report.was_complete
     assert report.message_count == on_disk >= flushed
-    assert report.topic_counts == {'/chip/mzi_c0_r0/photocurrents': on_disk}
+    assert report.topic_counts == {'/chip/photocurrents': on_disk}
     assert not list(directory.glob('.*'))  # no temporary files left
     metadata, _ = load_metadata(directory)
     assert metadata['message_count'] == on_disk
     messages, counts = rosbags_messages(directory)
-    assert counts == {'/chip/mzi_c0_r0/photocurrents': on_disk}
+    assert counts == {'/chip/photocurrents': on_disk}
     assert [m.sample for _, _, m in messages] == list(range(on_disk))
     decoded = mcap_messages(directory)
     assert [m.sample for _, _, _, m in decoded] == list(range(on_disk))

@@ -8,15 +8,15 @@ a local wiring of the detectors this section reads; the node only moves
 numbers between topics and the core (STYLE.md 2).
 
 Lifecycle (STYLE.md 7, DESIGN.md): *unconfigured* nodes neither subscribe
-nor answer; ``configure`` finds the section's detectors, subscribes to the
-photocurrent groups that carry them (an output screen section also to
-``/chip/receivers``) and creates the publishers and the ``~/set_target`` and
-``~/set_power`` services; *inactive* nodes answer every lockstep sample with
-the held heater command (the paper's "control off"; ``~/set_power`` changes
-it), so holding never stalls the chip; *active* nodes close the loop, the
+nor answer; ``configure`` finds the section's detectors in the chip's
+photocurrents, subscribes to ``/chip/photocurrents`` and creates the
+publishers and the ``~/set_target`` and ``~/set_power`` services; *inactive*
+nodes answer every lockstep sample with the held heater command (the
+paper's "control off"; ``~/set_power`` changes it), so holding never stalls
+the chip; *active* nodes close the loop, the
 integrator seeded from the command in force so nothing jumps.
 
-Per sample ``k``: once every needed group's reading of ``k`` is in, the
+Per sample ``k``: the chip's reading of ``k`` comes in one message; the
 ``loop.SectionLoop`` measures it and steps the loop, and a ``HeaterCommand``
 with ``V = sqrt(P R_nominal)`` answers sample ``k``.
 """
@@ -29,8 +29,7 @@ from typing import Any, Callable, Optional
 
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from photonic_interfaces.msg import (HeaterCommand, Photocurrents, ReceiverReadings,
-                                     SectionConfig, SectionState)
+from photonic_interfaces.msg import HeaterCommand, Photocurrents, SectionConfig, SectionState
 from photonic_interfaces.srv import SetPower, SetTarget
 from photonic_ros import names, qos, runner
 from rcl_interfaces.msg import SetParametersResult
@@ -45,7 +44,7 @@ from .loop import make_section, SectionLoop
 from .parameters import CONTROL_PARAMETERS, parameter_table, STRUCTURAL_PARAMETERS, \
     validation_error
 from .startup import after_chip_voltage, after_observers
-from .wiring import local_wiring, receiver_photocurrents
+from .wiring import local_wiring
 
 DEFAULT_NODE_NAME = 'section_controller'
 DIAGNOSTICS_PERIOD_S = 1.0
@@ -221,19 +220,10 @@ class SectionController(LifecycleNode):
         return TransitionCallbackReturn.SUCCESS
 
     def _read_chip(self) -> None:
-        """Subscribe to the detector groups the section reads."""
-        assert self._loop is not None
-        for group in self._loop.wiring.groups:
-            if group == 'receivers':
-                subscription = self.create_subscription(
-                    ReceiverReadings, names.RECEIVERS,
-                    lambda msg: self._on_photocurrents('receivers', receiver_photocurrents(msg)),
-                    qos.LOCKSTEP)
-            else:
-                subscription = self.create_subscription(
-                    Photocurrents, names.photocurrents(group),
-                    lambda msg, group=group: self._on_photocurrents(group, msg), qos.LOCKSTEP)
-            self._entities.append((self.destroy_subscription, subscription))
+        """Subscribe to the chip's photocurrents."""
+        subscription = self.create_subscription(Photocurrents, names.PHOTOCURRENTS,
+                                                self._on_photocurrents, qos.LOCKSTEP)
+        self._entities.append((self.destroy_subscription, subscription))
 
     def _resume(self, volts: Optional[float]) -> None:
         """Hold the power of the voltage the chip applies (after_chip_voltage)."""
@@ -325,21 +315,19 @@ class SectionController(LifecycleNode):
             return self._commanded_power
         return float(self.get_parameter('initial_power_w').value)
 
-    def _on_photocurrents(self, group: str, msg: Photocurrents) -> None:
-        """Buffer a group's reading; answer the sample once every group of it arrived."""
+    def _on_photocurrents(self, msg: Photocurrents) -> None:
+        """Answer a sample's reading with the heater command."""
         loop = self._loop
         if loop is None:   # queued before a cleanup tore the wiring down
             return
-        readings = loop.add(group, msg)
-        if readings is not None:
-            self._answer(loop, int(msg.sample), readings)
+        if loop.accepts(msg):
+            self._answer(loop, msg)
 
-    def _answer(self, loop: SectionLoop, sample: int,
-                readings: dict[str, Photocurrents]) -> None:
-        """Update the loop with one complete sample and publish its heater command."""
+    def _answer(self, loop: SectionLoop, msg: Photocurrents) -> None:
+        """Update the loop with one sample and publish its heater command."""
         nominal_dt_s, resistance_ohm, state_every = self._per_sample
-        power = loop.step(sample, readings, nominal_dt_s, self._active)
-        stamp = next(iter(readings.values())).header.stamp
+        power = loop.step(msg, nominal_dt_s, self._active)
+        sample, stamp = int(msg.sample), msg.header.stamp
         voltage = math.sqrt(max(power, 0.0) * resistance_ohm)
         command = self._command   # refilled: publish copies it
         command.sample, command.voltage_v, command.power_w = sample, voltage, power

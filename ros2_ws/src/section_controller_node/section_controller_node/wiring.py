@@ -1,8 +1,9 @@
 """The detectors one section reads, renumbered into a small local array (pure).
 
 ``local_wiring`` finds a section on the chip and maps the detectors its
-loop needs to the photocurrent groups that carry them; the core's
-``Measurement`` then works on that local array.
+loop needs to their places in the chip's photocurrents message (in the
+order of ``ChipStructure.detector_ids``, as ``/chip/detectors`` says); the
+core's ``Measurement`` then works on that local array.
 """
 
 from __future__ import annotations
@@ -10,20 +11,18 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from builtin_interfaces.msg import Time
-from photonic_interfaces.msg import Photocurrents, ReceiverReadings
 from photonic_mesh.structure import make_structure, SectionWiring
 from photonic_ros import names
-from photonic_ros.receivers import RECEIVER_FIELDS
 
 
 @dataclass(frozen=True)
 class LocalWiring:
     """The detectors one section reads, renumbered into a small local array.
 
-    ``detector_ids`` is the local array's order; ``groups`` maps each
-    photocurrent group the section subscribes to onto the pairs
-    ``(local index, detector id)`` it takes from that group; ``wiring`` is
-    the core's ``SectionWiring`` with local indices, for ``Measurement``.
+    ``detector_ids`` is the local array's order; ``positions`` the place of
+    each in the chip's photocurrents, which carry ``n_detectors`` currents;
+    ``wiring`` is the core's ``SectionWiring`` with local indices, for
+    ``Measurement``.
     """
 
     section_id: str
@@ -33,45 +32,29 @@ class LocalWiring:
     total_detectors: tuple[str, ...]
     amplitude_detectors: tuple[str, ...]
     detector_ids: tuple[str, ...]
-    groups: dict[str, tuple[tuple[int, str], ...]]
+    positions: tuple[int, ...]
+    n_detectors: int
     wiring: SectionWiring
 
     @property
     def input_topics(self) -> tuple[str, ...]:
-        """Topics of the groups, in subscription order."""
-        return tuple(group_topic(group) for group in self.groups)
-
-
-def group_topic(group: str) -> str:
-    """Topic carrying a detector group: the receivers have their own message."""
-    return names.RECEIVERS if group == 'receivers' else names.photocurrents(group)
-
-
-def receiver_photocurrents(msg: ReceiverReadings) -> Photocurrents:
-    """Repack a receivers' reading as one Photocurrents group (ids ``rx_r<m>_gp`` ...)."""
-    diodes = [(diode, getattr(msg, field)) for diode, field in RECEIVER_FIELDS]
-    ids = [f'{r}_{d}' for d, _ in diodes for r in msg.receiver_ids]
-    currents = [float(v) for _, values in diodes for v in values]
-    return Photocurrents(header=msg.header, sample=msg.sample, laser_on=msg.laser_on,
-                         detector_ids=ids, currents_a=currents)
+        """Topics the section reads."""
+        return (names.PHOTOCURRENTS,)
 
 
 def local_wiring(chip: str, n_modes: int, topology: str, section_id: str) -> LocalWiring:
-    """Find ``section_id`` on the chip and map its detectors to (group, detector id).
+    """Find ``section_id`` on the chip and map its detectors to the chip's photocurrents.
 
     A phi section reads its own MZI's B2, C1 and C2 and the two upstream
-    detectors that measure its inputs, all from its MZI's group (which carries
-    them: ``ChipStructure.section_groups``); a theta section its own MZI's group;
-    the psi loop the paper's A1/A2 (group ``gen_r0``). Raises ``ValueError``
-    naming the valid ids for an unknown section.
+    detectors that measure its inputs; a theta section its own MZI's; the
+    psi loop the paper's A1/A2; a screen section its receiver's diodes.
+    Raises ``ValueError`` naming the valid ids for an unknown section.
     """
     structure = make_structure(chip, n_modes, topology)
     section = structure.section(section_id)
     global_ids = structure.detector_ids
     order = list(dict.fromkeys([section.sensor, *section.total, *section.amplitude_detectors]))
     local = {index: position for position, index in enumerate(order)}
-    groups = {group: tuple((local[i], global_ids[i]) for i in indices)
-              for group, indices in structure.section_groups(section).items()}
     wiring = SectionWiring(section.section_id, section.kind, 0, local[section.sensor],
                            (local[section.total[0]], local[section.total[1]]),
                            tuple(local[i] for i in section.amplitude_detectors))
@@ -83,7 +66,8 @@ def local_wiring(chip: str, n_modes: int, topology: str, section_id: str) -> Loc
         total_detectors=tuple(global_ids[i] for i in section.total),
         amplitude_detectors=tuple(global_ids[i] for i in section.amplitude_detectors),
         detector_ids=tuple(global_ids[i] for i in order),
-        groups=groups,
+        positions=tuple(order),
+        n_detectors=len(global_ids),
         wiring=wiring,
     )
 

@@ -16,7 +16,6 @@ import rclpy
 from rclpy.lifecycle import TransitionCallbackReturn
 from rclpy.parameter import Parameter
 from section_controller_node.section_controller import SectionController
-from section_controller_node.wiring import local_wiring
 
 PACKAGE_ROOT = Path(__file__).resolve().parent.parent
 PAPER_TARGETS = {'gen_r0_psi': (0.5, 1), 'mzi_c0_r0_phi': (0.2061, 1),
@@ -36,21 +35,16 @@ def wrapped_phase(chip, heater_id):
 
 
 class FakePaperChip:
-    """The core's paper chip behind Photocurrents topics, stepped in lockstep."""
+    """The core's paper chip behind /chip/photocurrents, stepped in lockstep."""
 
     def __init__(self, context, executor, spin_until, sections, seed=0, dark_samples=3,
                  profile=IDEAL):
         self.node = rclpy.create_node('fake_chip', namespace='/chip', context=context)
         self.executor, self.spin_until = executor, spin_until
         self.chip = make_chip('paper', 2, 'clements', profile, np.random.default_rng(seed))
-        self.groups = {group: [self.chip.detector_ids[i] for i in indices]
-                       for group, indices in self.chip.structure.reading_groups().items()
-                       if group != 'receivers'}
-        self.publishers = {group: self.node.create_publisher(
-            Photocurrents, names.photocurrents(group), qos.LOCKSTEP) for group in self.groups}
+        self.publisher = self.node.create_publisher(Photocurrents, names.PHOTOCURRENTS,
+                                                    qos.LOCKSTEP)
         self.sections = list(sections)
-        self.needed_groups = {group for section_id in self.sections
-                              for group in local_wiring('paper', 2, 'clements', section_id).groups}
         self.commands: dict[int, dict[str, HeaterCommand]] = {}
         self.subscriptions = [self.node.create_subscription(
             HeaterCommand, names.heater_command(section_id), self._on_command, qos.LOCKSTEP)
@@ -64,10 +58,9 @@ class FakePaperChip:
         self.commands.setdefault(msg.sample, {})[msg.section_id] = msg
 
     def wait_for_controllers(self, timeout_s=10.0):
-        """Wait until the controllers subscribed to the groups and publish commands."""
+        """Wait until the controllers read the photocurrents and publish commands."""
         def matched():
-            return (all(self.publishers[g].get_subscription_count() > 0
-                        for g in self.needed_groups)
+            return (self.publisher.get_subscription_count() >= len(self.sections)
                     and all(s.get_publisher_count() > 0 for s in self.subscriptions))
         assert self.spin_until(self.executor, matched, timeout_s, 0.02), 'discovery timed out'
 
@@ -76,13 +69,10 @@ class FakePaperChip:
         self.sample += 1
         self.chip.laser_on = self.sample >= self.dark_samples
         currents = self.chip.step(self.voltages, DT_S)
-        for group, detector_ids in self.groups.items():
-            msg = Photocurrents(sample=self.sample, laser_on=self.chip.laser_on,
-                                detector_ids=detector_ids,
-                                currents_a=[float(currents[self.chip.detector_ids.index(d)])
-                                            for d in detector_ids])
-            msg.header.stamp = stamp(self.sample)
-            self.publishers[group].publish(msg)
+        msg = Photocurrents(sample=self.sample, laser_on=self.chip.laser_on,
+                            currents_a=currents.tolist())
+        msg.header.stamp = stamp(self.sample)
+        self.publisher.publish(msg)
         return self.sample
 
     def step(self):

@@ -19,6 +19,7 @@ from photonic_interfaces.msg import HeaterCommand, Photocurrents, SectionConfig,
 from photonic_interfaces.srv import SetPower, SetTarget
 from photonic_mesh.control import ControllerConfig
 from photonic_mesh.profiles import IDEAL
+from photonic_mesh.structure import make_structure
 from photonic_ros import names, qos
 from photonic_ros.runner import make_executor
 import pytest
@@ -34,28 +35,21 @@ from controller_graph import (PAPER_TARGETS, DT_S, stamp, wrapped_phase, call)
 
 # --- wiring (no ROS) -------------------------------------------------------------------
 
-# One Photocurrents group per section (its MZI's carries the detectors upstream too),
-# and the receivers for a screen section.
-@pytest.mark.parametrize('chip, n_modes, section_id, groups', [
-    ('paper', 2, 'gen_r0_psi', ['gen_r0']),
-    ('paper', 2, 'mzi_c0_r0_phi', ['mzi_c0_r0']),
-    ('paper', 2, 'mzi_c0_r0_theta', ['mzi_c0_r0']),
-    ('mesh', 4, 'mzi_c0_r0_phi', ['mzi_c0_r0']),
-    ('mesh', 4, 'mzi_c1_r1_phi', ['mzi_c1_r1']),
-    ('mesh', 4, 'out_r2_delta', ['receivers', 'mzi_c3_r1']),
+# Each section takes its detectors from the chip's one reading a sample.
+@pytest.mark.parametrize('chip, n_modes, section_id', [
+    ('paper', 2, 'gen_r0_psi'), ('paper', 2, 'mzi_c0_r0_phi'), ('paper', 2, 'mzi_c0_r0_theta'),
+    ('mesh', 4, 'mzi_c0_r0_phi'), ('mesh', 4, 'mzi_c1_r1_phi'), ('mesh', 4, 'out_r2_delta'),
 ], ids=['paper-psi', 'paper-phi', 'paper-theta', 'mesh4-c0-phi', 'mesh4-c1-phi', 'mesh4-screen'])
-def test_local_wiring_subscribes_to_exactly_the_groups_the_section_reads(
-        chip, n_modes, section_id, groups):
+def test_local_wiring_reads_exactly_the_sections_detectors_from_the_photocurrents(
+        chip, n_modes, section_id):
     wiring = local_wiring(chip, n_modes, 'clements', section_id)
-    assert list(wiring.groups) == groups
-    assert wiring.input_topics == tuple(names.RECEIVERS if g == 'receivers'
-                                        else names.photocurrents(g) for g in groups)
+    ids = make_structure(chip, n_modes, 'clements').detector_ids
+    assert wiring.input_topics == (names.PHOTOCURRENTS,)
     assert wiring.heater_id == section_id
-    read = {d for pairs in wiring.groups.values() for _, d in pairs}
-    assert read == {wiring.sensor_detector, *wiring.total_detectors,
-                    *wiring.amplitude_detectors}
-    assert sorted(i for pairs in wiring.groups.values() for i, _ in pairs) == list(
-        range(len(wiring.detector_ids)))
+    assert wiring.n_detectors == len(ids)
+    assert [ids[i] for i in wiring.positions] == list(wiring.detector_ids)
+    assert set(wiring.detector_ids) == {wiring.sensor_detector, *wiring.total_detectors,
+                                        *wiring.amplitude_detectors}
 
 
 @pytest.mark.parametrize('name, value, phrase', [
@@ -323,7 +317,7 @@ def test_set_target_service_and_latched_config(graph_factory):
         assert list(config.total_detectors) == ['mzi_c0_r0_c1', 'mzi_c0_r0_c2']
         assert list(config.amplitude_detectors) == ['mzi_c0_r0_b2', 'mzi_c0_r0_c1',
                                                     'mzi_c0_r0_c2']
-        assert list(config.input_topics) == [names.photocurrents('mzi_c0_r0')]
+        assert list(config.input_topics) == [names.PHOTOCURRENTS]
         assert config.law == 'sine' and config.heater_resistance_ohm == 500.0
     finally:
         late.destroy_node()
@@ -332,7 +326,7 @@ def test_set_target_service_and_latched_config(graph_factory):
     assert graph.states['mzi_c0_r0_theta'].target_pr == 0.3
 
 
-def test_dark_current_is_averaged_and_subtracted_from_the_one_group_the_section_reads(
+def test_dark_current_is_averaged_and_subtracted_from_the_chips_reading(
         ros_context, spin_until):
     executor = make_executor('events', ros_context)
     node = SectionController('mzi_c0_r0_phi', context=ros_context,
@@ -343,25 +337,23 @@ def test_dark_current_is_averaged_and_subtracted_from_the_one_group_the_section_
         for each in (node, chip):
             executor.add_node(each)
         assert node.trigger_configure() == TransitionCallbackReturn.SUCCESS
-        publishers = {group: chip.create_publisher(Photocurrents, names.photocurrents(group),
-                                                   qos.LOCKSTEP)
-                      for group in ('gen_r0', 'mzi_c0_r0')}
+        publisher = chip.create_publisher(Photocurrents, names.PHOTOCURRENTS, qos.LOCKSTEP)
         commands, states = [], []
         chip.create_subscription(HeaterCommand, names.heater_command('mzi_c0_r0_phi'),
                                  commands.append, qos.LOCKSTEP)
         chip.create_subscription(SectionState, names.section_state('mzi_c0_r0_phi'),
                                  states.append, qos.TELEMETRY)
-        # The MZI's group carries the A detectors too: the phi section reads it alone.
-        assert spin_until(executor, lambda: publishers['mzi_c0_r0'].get_subscription_count()
-                          == 1, 10.0, 0.02)
-        assert publishers['gen_r0'].get_subscription_count() == 0
+        assert spin_until(executor, lambda: publisher.get_subscription_count() == 1, 10.0, 0.02)
         ids = ['mzi_c0_r0_b2', 'mzi_c0_r0_c1', 'mzi_c0_r0_c2', 'gen_r0_a1', 'gen_r0_a2']
+        chip_ids = make_structure('paper', 2, 'clements').detector_ids
 
         def publish(sample, laser_on, currents):
-            msg = Photocurrents(sample=sample, laser_on=laser_on, detector_ids=ids[::-1],
-                                currents_a=list(currents)[::-1])
+            # Every other detector of the chip reads 1 A: the section must not take it.
+            given = dict(zip(ids, currents))
+            msg = Photocurrents(sample=sample, laser_on=laser_on,
+                                currents_a=[float(given.get(d, 1.0)) for d in chip_ids])
             msg.header.stamp = stamp(sample, 2e-3)
-            publishers['mzi_c0_r0'].publish(msg)
+            publisher.publish(msg)
 
         dark = np.array([3e-11, 4e-11, 5e-11, 1e-11, 2e-11])
         for sample, scale in enumerate((0.5, 1.5)):  # mean: the dark currents

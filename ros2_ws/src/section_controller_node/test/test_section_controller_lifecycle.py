@@ -31,7 +31,7 @@ from controller_graph import (PACKAGE_ROOT, PAPER_TARGETS, FakePaperChip, call)
 
 def test_unconfigured_node_does_not_answer(graph_factory):
     graph = graph_factory(targets={'mzi_c0_r0_theta': (0.6836, 1)}, configure=False)
-    publisher = graph.chip.publishers['mzi_c0_r0']
+    publisher = graph.chip.publisher
     graph.spin(lambda: False, 0.3)
     assert publisher.get_subscription_count() == 0
     sample = graph.chip.publish_next()
@@ -74,10 +74,9 @@ def test_callbacks_queued_before_a_cleanup_do_nothing_after_it(graph_factory):
     graph = graph_factory(targets={'mzi_c0_r0_theta': (0.6836, 1)})
     node = graph.controllers['mzi_c0_r0_theta']
     graph.chip.step()
-    group = sorted(node._loop.wiring.groups)[0]
     assert node.trigger_deactivate() == TransitionCallbackReturn.SUCCESS
     assert node.trigger_cleanup() == TransitionCallbackReturn.SUCCESS
-    node._on_photocurrents(group, Photocurrents(sample=graph.chip.sample + 1))
+    node._on_photocurrents(Photocurrents(sample=graph.chip.sample + 1))
     node._publish_diagnostics()
     response = node._on_set_power(SetPower.Request(power_w=0.01), SetPower.Response())
     assert not response.success and 'not configured' in response.message
