@@ -66,16 +66,23 @@ class Observer(Node):
     """Times the chip's samples by their /clock messages.
 
     Its ground-truth subscription is the observer the chip waits for before
-    sample 0; /clock is read transient local so a late match loses nothing.
+    sample 0, made only once /clock has found the chip's writer (``arm``): a
+    chip that started before /clock matched could run past the samples timed.
     """
 
     def __init__(self, context, period_ns: int) -> None:
         super().__init__('bench_observer', context=context)
         self.period_ns = period_ns
         self.times: dict[int, float] = {}
-        self.create_subscription(Clock, names.CLOCK, self._on_clock, qos.LOCKSTEP_PUB)
-        self.create_subscription(GroundTruth, names.GROUND_TRUTH, lambda _: None,
-                                 qos.TELEMETRY)
+        self._clock = self.create_subscription(Clock, names.CLOCK, self._on_clock,
+                                               qos.LOCKSTEP_PUB)
+        self._truth = None
+
+    def arm(self) -> None:
+        """Subscribe to the ground truth (the chip's start) once /clock has a writer."""
+        if self._truth is None and self._clock.get_publisher_count() > 0:
+            self._truth = self.create_subscription(GroundTruth, names.GROUND_TRUTH,
+                                                   lambda _: None, qos.TELEMETRY)
 
     def _on_clock(self, msg: Clock) -> None:
         sample = round(Time.from_msg(msg.clock).nanoseconds / self.period_ns)
@@ -155,9 +162,13 @@ def graph_run(n: int, mode: str, ticks: int, first: int = FIRST_TICK) -> GraphRu
         while last not in observer.times and time.monotonic() < deadline:
             if process.poll() is not None:
                 raise RuntimeError(f'photonic up stopped: see {workdir / "logs"}')
+            observer.arm()
             executor.spin_once(timeout_sec=0.05)
             if cpu_start is None and first in observer.times:
                 cpu_start = _cpu_s(_tree(process.pid))
+            if observer.times and (min(observer.times) > first or max(observer.times) > last):
+                raise RuntimeError(f'/clock skipped sample {first} or {last}: heard samples '
+                                   f'{min(observer.times)}-{max(observer.times)}')
         if last not in observer.times:
             raise RuntimeError(f'no sample {last} within {DEADLINE_S:g} s')
         pids = _tree(process.pid)

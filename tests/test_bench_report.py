@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import json
+import os
 import re
+import signal
 import subprocess
 import sys
 import time
@@ -17,18 +19,28 @@ SECTIONS = ('Lock speed', 'Accuracy against the paper',
             'Against a look-up table and a global optimiser',
             "The graph's speed against the rclpy floors", 'Cost against the number of sections')
 PNG = b'\x89PNG\r\n\x1a\n'
-# The quick run takes 2-3 minutes on 2 cores; the bound only ends a hung run.
-DEADLINE_S = 1200
+# The quick run takes 2-3 minutes on 2 cores; the bound only ends a hung run,
+# inside the tests' own timeout (the module's fixture counts in its first test).
+DEADLINE_S = 600
+pytestmark = pytest.mark.timeout(DEADLINE_S + 60)
 
 
 @pytest.fixture(scope='module')
 def quick_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
     """Run ``run_all.py --quick`` once; return its report folder and its runs folder."""
     out, runs = tmp_path_factory.mktemp('report'), tmp_path_factory.mktemp('runs')
-    done = subprocess.run([sys.executable, str(BENCHMARKS / 'run_all.py'), '--quick',
-                           '--out', str(out), '--runs', str(runs)],
-                          capture_output=True, text=True, timeout=DEADLINE_S)
-    assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
+    # A session of its own: a run ended early takes its benchmarks' graphs with it.
+    process = subprocess.Popen([sys.executable, str(BENCHMARKS / 'run_all.py'), '--quick',
+                                '--out', str(out), '--runs', str(runs)],
+                               stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                               start_new_session=True)
+    try:
+        text, _ = process.communicate(timeout=DEADLINE_S)
+    finally:
+        if process.poll() is None:
+            os.killpg(process.pid, signal.SIGKILL)
+            process.wait(10)
+    assert process.returncode == 0, text[-6000:]
     return out, runs
 
 

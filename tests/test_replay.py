@@ -174,15 +174,12 @@ def _run_readings(structure):
         (layouts if topic == names.DETECTORS else readings).append(msg)
     # The latched layout is in the bag and names the detectors as the structure does.
     assert [list(m.detector_ids) for m in layouts] == [list(structure.detector_ids)]
-    slot = {d: k for k, d in enumerate(layouts[0].detector_ids)}
-    outputs = [slot[d] for d in structure.output_detectors]
-    diodes = [[slot[f'{r}_{k}'] for r in structure.receiver_ids]
-              for k in ('gp', 'gm', 'hp', 'hm')]
+    outputs, diodes = structure.reading_indices()
     currents = np.array([m.currents_a for m in readings])
     return RunReadings(
         samples=np.array([m.sample for m in readings]),
         laser_on=np.array([bool(m.laser_on) for m in readings]),
-        outputs_a=currents[:, outputs], receivers_a=currents[:, diodes])
+        outputs_a=currents[:, outputs], receivers_a=currents[:, diodes.T])
 
 
 def test_the_golden_run_s_metrics_come_back_from_its_raw_readings():

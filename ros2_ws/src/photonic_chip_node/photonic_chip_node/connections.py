@@ -52,7 +52,7 @@ class Connections:
             commanders = self._commanders(section)
             known = known and commanders is not None
             readers.update(commanders or ())
-        short = expected and (not known or not self._read_by(readers))
+        short = bool(expected) and (not known or not self._read_by(readers))
         return sections, (names.PHOTOCURRENTS,) if short else ()
 
     def _commanders(self, section: str) -> set[Participant] | None:

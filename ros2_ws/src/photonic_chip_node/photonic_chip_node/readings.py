@@ -10,7 +10,7 @@ from builtin_interfaces.msg import Time
 import numpy as np
 from photonic_interfaces.msg import DetectorLayout, GroundTruth, Photocurrents, ReceiverReadings
 from photonic_mesh.chip import Chip
-from photonic_mesh.structure import ChipStructure
+from photonic_mesh.structure import ChipStructure, RECEIVER_DIODES
 from photonic_ros.receivers import RECEIVER_FIELDS
 
 
@@ -21,17 +21,12 @@ class SampleMessages:
     """
 
     def __init__(self, structure: ChipStructure) -> None:
-        ids = structure.detector_ids
-        self.layout = DetectorLayout(detector_ids=list(ids))
+        self.layout = DetectorLayout(detector_ids=list(structure.detector_ids))
         self._photocurrents = Photocurrents()  # refilled every sample: publish copies it
-        receivers: dict[str, dict[str, int]] = {}
-        for index in structure.detector_groups().get('receivers', ()):
-            receiver_id, diode = ids[index].rsplit('_', 1)
-            receivers.setdefault(receiver_id, {})[diode] = index
-        self._receiver_ids = list(receivers)
-        self._receiver_fields = [
-            (field, np.array([receivers[r][diode] for r in receivers], dtype=np.int64))
-            for diode, field in RECEIVER_FIELDS]
+        self._receiver_ids = list(structure.receiver_ids)
+        diodes = structure.reading_indices()[1]   # a column per RECEIVER_DIODES
+        self._receiver_fields = [(field, diodes[:, RECEIVER_DIODES.index(diode)])
+                                 for diode, field in RECEIVER_FIELDS]
 
     def photocurrents(self, currents: np.ndarray, sample: int, laser_on: bool,
                       stamp: Time) -> Photocurrents:

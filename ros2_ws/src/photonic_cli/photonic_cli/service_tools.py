@@ -70,6 +70,17 @@ def service_call(args: argparse.Namespace) -> int:
     return 0
 
 
+def _node_services(session: Session, node: str) -> set[str]:
+    """Return the full names of the services the graph knows of ``node`` (none if unknown)."""
+    from rclpy.node import NodeNameNonExistentError
+    namespace, _, base = node.rpartition('/')
+    try:
+        return {name for name, _ in session.node.get_service_names_and_types_by_node(
+            base, namespace or '/')}
+    except NodeNameNonExistentError:
+        return set()
+
+
 def _node_missing(session: Session, node: str, services: str, timeout_s: float) -> \
         Callable[[], str]:
     def message() -> str:
@@ -77,47 +88,42 @@ def _node_missing(session: Session, node: str, services: str, timeout_s: float) 
                  for base, namespace in session.node.get_node_names_and_namespaces()}
         if node not in known:
             return f'node {node} not found (waited {timeout_s:g} s)'
+        family = {f'{node}/{name}' for name in SERVICE_FAMILIES[services]}
+        if not _node_services(session, node) & family:
+            return f'node {node} has no {services} services (waited {timeout_s:g} s)'
         return f'node {node} did not answer on its {services} services (waited {timeout_s:g} s)'
     return message
 
 
-def _node_lacks(session: Session, node: str, services: str) -> Callable[[], str | None]:
-    """Poll for proof that ``node`` has no ``services`` services (a kind of SERVICE_FAMILIES).
+def _node_lacks_lifecycle(session: Session, node: str) -> Callable[[], str | None]:
+    """Poll for proof that ``node`` is a plain node, with no lifecycle services.
 
     Endpoints reach the graph one by one, and on a busy machine with pauses
     of seconds, so one list without the service proves nothing. Proof is a
-    list with none of the kind's services, unchanged for ``NODE_SETTLED_S``
-    or for as long as the node took to appear, whichever is longer, in which
-    no other kind is there in part (its services still arriving); for
-    ``lifecycle`` the list must also hold all parameter services (a plain
-    node's own, so the node's services have arrived). ``ros2 lifecycle get``
-    on a plain node answers at once too.
+    list with all of a node's parameter services (rclpy and rclcpp make them
+    first, in the node's constructor) and none of the lifecycle ones,
+    unchanged for ``NODE_SETTLED_S`` or for as long as the node took to
+    appear, whichever is longer. ``ros2 lifecycle get`` on a plain node
+    answers at once too. A node without parameter services gets no such
+    proof, nor does a call for parameter services: nearly every node has
+    them, so a list without them is one still arriving, and the call waits
+    out its timeout (``_node_missing`` then says what was seen).
     """
-    from rclpy.node import NodeNameNonExistentError
-    namespace, _, base = node.rpartition('/')
     kinds = {kind: {f'{node}/{name}' for name in names}
              for kind, names in SERVICE_FAMILIES.items()}
-    family = kinds[services]
-    others = [kinds[kind] for kind in kinds if kind != services]
-    needed = kinds['parameter'] if services == 'lifecycle' else set()
     seen: list[Any] = [None, 0.0, None]  # the list, since when, when the node appeared
 
     def lacks() -> str | None:
-        try:
-            names = {name for name, _ in session.node.get_service_names_and_types_by_node(
-                base, namespace or '/')}
-        except NodeNameNonExistentError:
-            names = set()
+        names = _node_services(session, node)
         now = time.monotonic()
         if names != seen[0]:
             seen[:2] = [names, now]
         if names and seen[2] is None:
             seen[2] = now
         settled_s = max(NODE_SETTLED_S, (seen[2] or now) - session.start)
-        arriving = any(names & other and not other <= names for other in others)
-        if (names and not names & family and needed <= names and not arriving
+        if (kinds['parameter'] <= names and not names & kinds['lifecycle']
                 and now - seen[1] >= settled_s):
-            return f'node {node} has no {services} services'
+            return f'node {node} has no lifecycle services'
         return None
     return lacks
 
@@ -131,7 +137,8 @@ def _node_call(session: Session, args: argparse.Namespace, kind: str, service: s
     return session.call(service_type, name, request, args.timeout,
                         _node_missing(session, node, kind, args.timeout),
                         read_only=service in _READ_ONLY_SERVICES,
-                        refused=_node_lacks(session, node, kind))
+                        refused=_node_lacks_lifecycle(session, node)
+                        if kind == 'lifecycle' else None)
 
 
 @cli_command

@@ -217,12 +217,8 @@ class _Window:
     """Means of the output detectors, the receiver and the true fields over samples."""
 
     def __init__(self, chip: RecordingChip) -> None:
-        ids = chip.detector_ids
-        structure = chip.structure
-        self._outputs = np.array([ids.index(d) for d in structure.output_detectors])
-        receiver = structure.receiver_ids[0]
-        self._receiver = np.array([ids.index(f'{receiver}_{k}')
-                                   for k in ('gp', 'gm', 'hp', 'hm')])
+        self._outputs, receivers = chip.structure.reading_indices()
+        self._receiver = receivers[0]
         self._chip = chip
         self.currents: list[FloatArray] = []
         self.outputs: list[ComplexArray] = []

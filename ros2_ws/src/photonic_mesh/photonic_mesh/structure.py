@@ -19,6 +19,8 @@ from .mesh import MeshLayout, mesh_layout
 
 # The paper chip's input generator section (its psi heater sets the input vector).
 GENERATOR_SECTION = 'gen_r0_psi'
+# A coherent receiver's four photodiodes, ``rx_r<m>_<diode>``, in detector order.
+RECEIVER_DIODES = ('gp', 'gm', 'hp', 'hm')
 
 
 @dataclass(frozen=True)
@@ -118,11 +120,11 @@ class ChipStructure:
     def reading_indices(self) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
         """Return the indices in ``detector_ids`` of the output detectors and receiver diodes.
 
-        The second is ``(n_receivers, 4)``: ``gp, gm, hp, hm`` per receiver.
+        The second is ``(n_receivers, 4)``: the diodes of ``RECEIVER_DIODES`` per receiver.
         """
         slot = {d: k for k, d in enumerate(self.detector_ids)}
         return (np.array([slot[d] for d in self.output_detectors], dtype=np.int64),
-                np.array([[slot[f'{r}_{k}'] for k in ('gp', 'gm', 'hp', 'hm')]
+                np.array([[slot[f'{r}_{k}'] for k in RECEIVER_DIODES]
                           for r in self.receiver_ids], dtype=np.int64).reshape(-1, 4))
 
     def detector_groups(self) -> dict[str, tuple[int, ...]]:
@@ -186,7 +188,7 @@ def chip_structure(layout: MeshLayout, input_stage: str = 'modulators',
     screen = []
     for m in range(n_modes - 1):
         gp, gm = len(ids), len(ids) + 1
-        ids += [f'rx_r{m}_{k}' for k in ('gp', 'gm', 'hp', 'hm')]
+        ids += [f'rx_r{m}_{k}' for k in RECEIVER_DIODES]
         if output_screen:
             # Heater m+1 moves chi_m = arg y_m - arg y_{m+1} by +delta_{m+1};
             # out_r0_delta stays off, the outputs' common phase.
