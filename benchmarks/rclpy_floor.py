@@ -33,7 +33,7 @@ from rclpy.node import Node
 from photonic_interfaces.msg import HeaterCommand, Photocurrents, SectionState
 from photonic_mesh.structure import make_structure
 from photonic_ros import qos
-from photonic_ros.runner import make_executor
+from photonic_ros.runner import make_executor, slicer
 
 from report import write_report
 
@@ -153,8 +153,9 @@ def run_stepper(pattern: Pattern, ticks: int) -> float:
         stepper.publish()
         start = time.perf_counter()
         last = (stepper.sample, time.monotonic())
+        spin = slicer(executor, 0.05)   # as the graph's nodes spin (photonic_ros.runner)
         while stepper.sample < ticks and time.monotonic() < deadline:
-            executor.spin_once(timeout_sec=0.5)
+            spin()
             if stepper.sample != last[0]:
                 last = (stepper.sample, time.monotonic())
             elif time.monotonic() - last[1] > RESEND_S:
@@ -190,8 +191,9 @@ def ticks_per_second(pattern_name: str, n_modes: int, ticks: int, state_every: i
         for node in nodes:
             executor.add_node(node)
         deadline = time.monotonic() + DEADLINE_S
+        spin = slicer(executor, 0.1)
         while stepper.poll() is None and time.monotonic() < deadline:
-            executor.spin_once(timeout_sec=0.1)
+            spin()
         if stepper.poll() is None:
             raise RuntimeError(f'the {pattern_name} floor did not finish in {DEADLINE_S:g} s')
         output = stepper.stdout.read()

@@ -51,6 +51,7 @@ from photonic_mesh.chip import make_chip
 from photonic_mesh.structure import ChipStructure, make_structure
 from photonic_mesh.profiles import apply_overrides, get_profile, NoiseProfile, parse_overrides
 from photonic_ros import names, qos
+from photonic_ros.cdr_fields import heater_command_fields
 from photonic_ros.runner import run
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
@@ -148,7 +149,7 @@ class ChipNode(ChipServices, Node):
         self._command_subscriptions = {
             section_id: self.create_subscription(
                 HeaterCommand, names.heater_command(section_id),
-                partial(self._on_heater_command, section_id), qos.LOCKSTEP)
+                partial(self._on_heater_command, section_id), qos.LOCKSTEP, raw=True)
             for section_id in self._section_heater}
         self._connections = Connections(self, self._command_subscriptions,
                                         self._photocurrents_publisher)
@@ -462,22 +463,29 @@ class ChipNode(ChipServices, Node):
             return True
         return False
 
-    def _on_heater_command(self, section_id: str, message: HeaterCommand) -> None:
+    def _on_heater_command(self, section_id: str, data: bytes) -> None:
+        # Raw: the two fields read from the CDR, not the whole message deserialised.
         if self._lost('commands'):
             return
-        sample = message.sample
-        refusal, answers = self._commands.check(section_id, sample, message.voltage_v,
-                                                self._book.sample)
+        fields = heater_command_fields(data)
+        if fields is None:
+            self._commands.rejected += 1
+            self.get_logger().warning(f'{section_id}: a heater command that is no plain CDR '
+                                      'HeaterCommand (rejected); the heater keeps its voltage',
+                                      throttle_duration_sec=_WARN_THROTTLE_S)
+            return
+        sample, voltage = fields
+        refusal, answers = self._commands.check(section_id, sample, voltage, self._book.sample)
         if refusal is None:
-            self._voltages[self._section_heater[section_id]] = message.voltage_v
+            self._voltages[self._section_heater[section_id]] = voltage
         else:
             self.get_logger().warning(f'{section_id}: {refusal}',
                                       throttle_duration_sec=_WARN_THROTTLE_S)
         if self._lockstep and answers:
-            if self._book.command(section_id, message.sample):
+            if self._book.command(section_id, sample):
                 self.get_logger().info(f'{section_id} answers again: waited for from the next '
                                        'sample')
-            if message.sample == self._book.sample:
+            if sample == self._book.sample:
                 self._request_advance_if_complete()
 
     # Diagnostics ------------------------------------------------------------

@@ -2,8 +2,9 @@
 
 A command is refused, and counted, when it is for a sample the chip has not
 published (``future``), older than one the section already sent (``stale``:
-a replayed or stray message), or a voltage outside the driver's range
-(``rejected``; the heater keeps its previous voltage).
+a replayed or stray message), or a voltage outside the driver's range or
+a message the chip cannot read (``rejected``; the heater keeps its previous
+voltage).
 """
 
 from __future__ import annotations

@@ -21,6 +21,7 @@ its last command and the chip no longer waits for it, so one lost section
 does not slow the mesh to one sample per timeout. It is waited for again
 from the next sample once it commands any sample published after it was held
 (a late answer too: the chip does not wait for it, so it may always be late).
+With every section held the chip steps once per timeout (``complete``).
 Silence, not a count of missed timeouts: over a lossy link a live section
 misses timeouts in a row by chance (three in a row at 13 % a sample with
 30 % of readings and of commands lost), and holding it lets the chip run
@@ -139,8 +140,15 @@ class Lockstep:
         return not self.recorder_window or held_back < 0 or self.recorder_holds(held_back)
 
     def complete(self) -> bool:
-        """Whether the next sample may go out."""
-        return not self.waiting and self.recorder_caught_up()
+        """Whether the next sample may go out before the timeout.
+
+        Not while every expected section is held: nothing answers, and a chip
+        stepping as fast as it can would meet the controllers, back from a
+        stall, with more queued samples than they can catch up with (the
+        timeout then paces it, as without holds).
+        """
+        everyone_held = bool(self.expected) and self.holding.issuperset(self.expected)
+        return not self.waiting and not everyone_held and self.recorder_caught_up()
 
     def recorded_sample(self) -> int:
         """Return the last sample the recorder holds (-1: it reported nothing)."""

@@ -41,6 +41,24 @@ class FakeClock:
         return self.now
 
 
+def test_with_every_section_held_the_chip_waits_out_the_timeout():
+    book = Lockstep(1000.0, ('a', 'b'), hold_after_silence_s=3.0, clock=FakeClock())
+    book.published(0)
+    book.hold(['a'])
+    assert not book.complete()
+    book.command('b', 0)
+    assert book.complete()                    # b answers: no waiting for a
+    book.published(1)
+    book.hold(['b'])                          # now nobody answers
+    assert not book.waiting and not book.complete()
+    assert book.command('a', 1)               # a is back: waited for from sample 2
+    book.published(2)
+    assert not book.complete()
+    book.command('a', 2)
+    assert book.complete()
+    assert Lockstep(1000.0, ()).complete()   # a chip without sections runs free
+
+
 def test_a_section_is_held_once_silent_for_hold_after_silence_s():
     clock = FakeClock()
     book = Lockstep(1000.0, ('a', 'b'), hold_after_silence_s=3.0, clock=clock)

@@ -14,7 +14,8 @@ from __future__ import annotations
 import argparse
 import sys
 
-from photonic_ros.bag.gaps import header_sample, SampleGaps
+from photonic_ros.bag.gaps import SampleGaps
+from photonic_ros.cdr_fields import header_sample
 
 from .bag_reader import BadBag, iter_messages, open_bag
 from .bag_runtime import fail

@@ -41,7 +41,8 @@ from rclpy.utilities import remove_ros_args
 from rosgraph_msgs.msg import Clock as ClockMessage
 
 from .bag import BagError, BagWriter, DEFAULT_CHUNK_SIZE, DEFAULT_FLUSH_PERIOD_S, message_class
-from .bag.gaps import header_sample, SampleGaps
+from .bag.gaps import SampleGaps
+from .cdr_fields import header_sample
 from . import qos
 from .middleware import discovery_role
 from .runner import init, make_executor, spin_until_stopped, StopFlag

@@ -2,7 +2,11 @@
 
 The EventsExecutor is several times faster with many nodes in one process,
 but its ``spin()`` ignores SIGINT/SIGTERM (DESIGN.md), so every executor is
-driven with ``spin_once(timeout_sec=...)``. rclpy's own signal handling
+driven in slices of ``timeout_sec``: the EventsExecutor with
+``spin_until_future_complete`` on a future never done, which runs every
+callback that comes in the slice in C++ (``spin_once`` returned to Python
+after each one: a tenth of a 16x16 chip's time), the others with
+``spin_once``. rclpy's own signal handling
 raises KeyboardInterrupt inside whatever callback runs, which the
 EventsExecutor reports as a fatal callback error; ``run`` installs handlers
 that only ask the loop to stop, so the nodes finish their callback, are
@@ -27,10 +31,11 @@ import time
 from typing import Any, Callable, Sequence
 
 import rclpy
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor, \
+from rclpy.executors import Executor, ExternalShutdownException, MultiThreadedExecutor, \
     SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
+from rclpy.task import Future
 
 from .middleware import configure_process, ENV as GRAPH_ID_ENV
 
@@ -92,14 +97,23 @@ def make_executor(kind: str = 'events', context: rclpy.context.Context | None = 
     raise ValueError(f'unknown executor {kind!r}: allowed are events, single, multi')
 
 
+def slicer(executor: Any, timeout_sec: float) -> Callable[[], None]:
+    """Return a call that spins ``executor`` for one slice of ``timeout_sec`` (see above)."""
+    if isinstance(executor, Executor):   # rclpy's Python executors: a callback per call
+        return lambda: executor.spin_once(timeout_sec=timeout_sec)
+    never = Future()   # the EventsExecutor (C++): every callback of the slice
+    return lambda: executor.spin_until_future_complete(never, timeout_sec=timeout_sec)
+
+
 def spin_until_stopped(executor: Any, context: rclpy.context.Context | None = None,
                        timeout_sec: float = 0.1, stop: StopFlag | None = None,
                        until: Callable[[], bool] | None = None) -> None:
-    """Drive ``executor`` with ``spin_once`` until shutdown, ``stop`` or ``until()``."""
+    """Drive ``executor`` in slices of ``timeout_sec`` until shutdown, ``stop`` or ``until()``."""
+    spin = slicer(executor, timeout_sec)
     while (rclpy.ok(context=context) and not (stop is not None and stop.stop)
            and not (until is not None and until())):
         try:
-            executor.spin_once(timeout_sec=timeout_sec)
+            spin()
         except (KeyboardInterrupt, ExternalShutdownException):
             break
         except Exception:

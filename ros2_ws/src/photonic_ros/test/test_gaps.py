@@ -1,26 +1,10 @@
-"""SampleGaps and header_sample: the samples a recorded stream skipped."""
+"""SampleGaps: the samples a recorded stream skipped."""
 
-from hypothesis import given, settings, strategies as st
 import pytest
-from photonic_interfaces.msg import GroundTruth, HeaterCommand, Photocurrents
-from photonic_ros.bag.gaps import header_sample, SampleGaps
-from rclpy.serialization import serialize_message
+from photonic_interfaces.msg import HeaterCommand
+from photonic_ros.bag.gaps import SampleGaps
 
 COMMAND = 'photonic_interfaces/msg/HeaterCommand'
-
-
-@settings(max_examples=60, deadline=None)
-@given(sample=st.integers(0, 2 ** 64 - 1), frame=st.text(max_size=20),
-       kind=st.sampled_from([Photocurrents, HeaterCommand, GroundTruth]))
-def test_the_sample_is_read_from_the_cdr_bytes_whatever_the_frame_id(sample, frame, kind):
-    message = kind(sample=sample)
-    message.header.frame_id = frame
-    assert header_sample(serialize_message(message)) == sample
-
-
-def test_not_plain_cdr_gives_none():
-    assert header_sample(b'\x00\x02\x00\x00' + bytes(20)) is None
-    assert header_sample(b'\x00\x01') is None
 
 
 def test_a_jump_is_a_gap_and_repeats_or_older_samples_are_not():

@@ -4,14 +4,13 @@ The graph's per-sample messages (photocurrents, receiver readings, heater
 commands) carry one message per chip sample and topic; the ground truth one
 per ``truth_every`` samples. Each starts with a ``std_msgs/Header`` and then
 ``uint64 sample``, so the sample is read from the CDR bytes without
-deserialising the message.
+deserialising the message (``photonic_ros.cdr_fields.header_sample``).
 """
 
 from __future__ import annotations
 
 from collections import Counter
 from dataclasses import dataclass, field
-import struct
 from typing import Optional
 
 # One message per chip sample on each topic of these types.
@@ -20,23 +19,6 @@ EVERY_SAMPLE_TYPES = ('photonic_interfaces/msg/Photocurrents',
                       'photonic_interfaces/msg/HeaterCommand')
 # One message every n samples (n the most common step), and the last.
 STRIDED_TYPES = ('photonic_interfaces/msg/GroundTruth',)
-
-_ENDIAN = {b'\x00\x00': '>', b'\x00\x01': '<'}   # plain CDR, big / little endian
-
-
-def header_sample(data: bytes) -> Optional[int]:
-    """Return the ``uint64 sample`` after a message's leading Header; None if not plain CDR."""
-    endian = _ENDIAN.get(bytes(data[:2]))
-    if endian is None or len(data) < 16:
-        return None
-    # Body offsets count from after the 4-byte encapsulation: stamp (8), frame_id
-    # (uint32 length with its NUL, then the bytes), then sample aligned to 8.
-    (length,) = struct.unpack_from(f'{endian}I', data, 12)
-    offset = 12 + length
-    offset += -offset % 8
-    if 4 + offset + 8 > len(data):
-        return None
-    return struct.unpack_from(f'{endian}Q', data, 4 + offset)[0]
 
 
 @dataclass
