@@ -469,9 +469,7 @@ class ChipNode(ChipServices, Node):
             return
         fields = heater_command_fields(data)
         if fields is None:
-            self._commands.rejected += 1
-            self.get_logger().warning(f'{section_id}: a heater command that is no plain CDR '
-                                      'HeaterCommand (rejected); the heater keeps its voltage',
+            self.get_logger().warning(f'{section_id}: {self._commands.unreadable()}',
                                       throttle_duration_sec=_WARN_THROTTLE_S)
             return
         sample, voltage = fields

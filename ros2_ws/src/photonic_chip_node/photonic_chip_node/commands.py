@@ -24,6 +24,12 @@ class CommandCheck:
         self.stale = 0
         self.rejected = 0
 
+    def unreadable(self) -> str:
+        """Count a command the chip cannot read (``rejected``); return why it is refused."""
+        self.rejected += 1
+        return 'a heater command that is no plain CDR HeaterCommand (rejected); the heater ' \
+            'keeps its voltage'
+
     def check(self, section_id: str, sample: int, voltage: float, published: int
               ) -> tuple[str | None, bool]:
         """Return why the command is refused (counted; None: apply it), and if it answers.

@@ -10,7 +10,7 @@ from builtin_interfaces.msg import Time
 import numpy as np
 from photonic_interfaces.msg import DetectorLayout, GroundTruth, Photocurrents, ReceiverReadings
 from photonic_mesh.chip import Chip
-from photonic_mesh.structure import ChipStructure, RECEIVER_DIODES
+from photonic_mesh.structure import ChipStructure
 from photonic_ros.receivers import RECEIVER_FIELDS
 
 
@@ -24,9 +24,9 @@ class SampleMessages:
         self.layout = DetectorLayout(detector_ids=list(structure.detector_ids))
         self._photocurrents = Photocurrents()  # refilled every sample: publish copies it
         self._receiver_ids = list(structure.receiver_ids)
-        diodes = structure.reading_indices()[1]   # a column per RECEIVER_DIODES
-        self._receiver_fields = [(field, diodes[:, RECEIVER_DIODES.index(diode)])
-                                 for diode, field in RECEIVER_FIELDS]
+        diodes = structure.reading_indices()[1]   # a column per diode, RECEIVER_FIELDS' order
+        self._receiver_fields = [(field, diodes[:, k])
+                                 for k, (_, field) in enumerate(RECEIVER_FIELDS)]
 
     def photocurrents(self, currents: np.ndarray, sample: int, laser_on: bool,
                       stamp: Time) -> Photocurrents:

@@ -18,3 +18,9 @@ def test_commands_are_applied_in_sample_order_within_the_drivers_range():
         why, answers = check.check('b', 7, bad, published=7)
         assert 'allowed: 0 to heater_v_max = 10 V' in why and answers   # the heater holds
     assert (check.future, check.stale, check.rejected) == (1, 1, 3)
+
+
+def test_an_unreadable_command_is_counted_as_rejected():
+    check = CommandCheck(v_max=10.0)
+    assert 'no plain CDR' in check.unreadable()
+    assert (check.rejected, check.stale, check.future) == (1, 0, 0)

@@ -17,6 +17,20 @@ _ENDIAN = {b'\x00\x00': '>', b'\x00\x01': '<'}   # plain CDR, big / little endia
 _U32 = {e: struct.Struct(f'{e}I') for e in _ENDIAN.values()}
 _U64 = {e: struct.Struct(f'{e}Q') for e in _ENDIAN.values()}
 _F64 = {e: struct.Struct(f'{e}d') for e in _ENDIAN.values()}
+_STAMP = {e: struct.Struct(f'{e}iI') for e in _ENDIAN.values()}   # sec, nanosec
+
+
+def header_stamp_ns(data: bytes) -> Optional[int]:
+    """Return the ``header.stamp`` (ns) of a message whose first field is a Header.
+
+    The stamp's sec (int32) and nanosec (uint32) follow the 4-byte
+    encapsulation header; None if the encapsulation is not plain CDR.
+    """
+    endian = _ENDIAN.get(bytes(data[:2]))
+    if endian is None or len(data) < 12:
+        return None
+    sec, nanosec = _STAMP[endian].unpack_from(data, 4)
+    return sec * 1_000_000_000 + nanosec
 
 
 def _sample_at(data: bytes) -> Optional[tuple[str, int, int]]:

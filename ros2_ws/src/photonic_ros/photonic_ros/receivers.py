@@ -5,6 +5,8 @@ A receiver's diodes are the detectors ``rx_r<m>_gp``, ``_gm``, ``_hp`` and
 currents of all receivers in one field.
 """
 
-# (detector id suffix, ReceiverReadings field), in the message's order.
-RECEIVER_FIELDS = (('gp', 'g_plus_a'), ('gm', 'g_minus_a'), ('hp', 'h_plus_a'),
-                   ('hm', 'h_minus_a'))
+from photonic_mesh.structure import RECEIVER_DIODES
+
+# (detector id suffix, ReceiverReadings field), in the message's order: the diodes' own.
+RECEIVER_FIELDS = tuple(zip(RECEIVER_DIODES, ('g_plus_a', 'g_minus_a', 'h_plus_a',
+                                              'h_minus_a')))

@@ -24,7 +24,6 @@ import argparse
 import os
 from pathlib import Path
 import re
-import struct
 import sys
 import threading
 import time
@@ -42,7 +41,7 @@ from rosgraph_msgs.msg import Clock as ClockMessage
 
 from .bag import BagError, BagWriter, DEFAULT_CHUNK_SIZE, DEFAULT_FLUSH_PERIOD_S, message_class
 from .bag.gaps import SampleGaps
-from .cdr_fields import header_sample
+from .cdr_fields import header_sample, header_stamp_ns
 from . import qos
 from .middleware import discovery_role
 from .runner import init, make_executor, spin_until_stopped, StopFlag
@@ -55,20 +54,6 @@ DISCOVERY_MAX_S = 8.0
 STALL_WARNING_S = 10.0
 # Topics per participant of a spread recorder (see the module docstring): 121 kept up.
 READERS_PER_PARTICIPANT = 128
-_STAMP = {b'\x00\x00': struct.Struct('>iI'), b'\x00\x01': struct.Struct('<iI')}  # CDR BE/LE
-
-
-def header_stamp_ns(data: bytes) -> Optional[int]:
-    """Return the ``header.stamp`` (ns) of a CDR message whose first field is a Header.
-
-    The stamp's sec (int32) and nanosec (uint32) follow the 4-byte
-    encapsulation header; None if the encapsulation is not plain CDR.
-    """
-    layout = _STAMP.get(bytes(data[:2]))
-    if layout is None or len(data) < 12:
-        return None
-    sec, nanosec = layout.unpack_from(data, 4)
-    return sec * 1_000_000_000 + nanosec
 
 
 def _is_hidden(topic: str) -> bool:

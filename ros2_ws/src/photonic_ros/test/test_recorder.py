@@ -23,7 +23,8 @@ from photonic_interfaces.msg import HeaterCommand, Photocurrents
 from photonic_ros import qos
 from photonic_ros import recorder as recorder_module
 from photonic_ros.bag import (BagWriter, read_counts, recover)
-from photonic_ros.recorder import header_stamp_ns, Recorder
+from photonic_ros.cdr_fields import header_stamp_ns
+from photonic_ros.recorder import Recorder
 from photonic_ros.runner import make_executor
 
 with warnings.catch_warnings():
