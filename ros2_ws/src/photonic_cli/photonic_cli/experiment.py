@@ -253,7 +253,8 @@ class Experiment:
             client = node.create_client(MatrixVectorProduct, '/orchestrator/multiply')
             marks = [('requested', time.monotonic())]
             bring_up = self._characterise(node, executor, console, progress)
-            marks.append(('characterise', time.monotonic()))
+            # A config without a bring-up skips the stage: it takes no time.
+            marks.append(('characterise', marks[-1][1] if bring_up is None else time.monotonic()))
             progress.show('programming: sending the goal')
             handle = _send_goal(executor, action, goal, on_feedback, self.stop, self.timeout_s)
             outcome = _wait(executor, handle.get_result_async(), self.timeout_s, 'programming',
