@@ -1,10 +1,11 @@
 """The bring-up over the graph: the core's ``Characteriser.procedure`` run step by step.
 
-Each ``Read`` step sets, with ``set_power``, the held sections' powers that
-changed, waits until the sections report them, skips one sample and answers
-with the mean of every detector, dark subtracted; ``SetInput`` applies the
-input. The model found is published, latched, as a ``PassiveModel`` message.
-No rclpy: the driver runs on a ``GraphClient``.
+Each ``Sweep`` step gives every held section whose power changes in it a
+schedule of its powers, one ``set_power`` call each, timed by the chip's
+samples (``GraphClient.sweep``), and answers with each point's mean of
+every detector, dark subtracted; ``SetInput`` applies the input. The model
+found is published, latched, as a ``PassiveModel`` message. No rclpy: the
+driver runs on a ``GraphClient``.
 """
 
 from __future__ import annotations
@@ -31,9 +32,9 @@ async def characterise(graph: GraphClient, passes: int, points: int, samples: in
                        ) -> tuple[Characterisation, int, int]:
     """Run the bring-up procedure through the graph; the model and its first and last sample.
 
-    Every section holds (the screen's too); each step sets the powers that
-    changed, waits until the sections report them, skips one sample, and
-    averages ``samples`` readings of every detector, dark subtracted.
+    Every section holds (the screen's too); each sweep point skips one
+    sample after the change and averages ``samples`` readings of every
+    detector, dark subtracted.
     """
     structure = graph.structure
     if structure.input_stage != 'modulators':
@@ -67,15 +68,13 @@ async def characterise(graph: GraphClient, passes: int, points: int, samples: in
             await graph.set_input_vector(step.vector)
             answer = None
             continue
-        wanted = {h: float(w) for h, w in zip(structure.heater_ids, step.powers_w)
-                  if h in sections}
-        changed = {h: w for h, w in wanted.items() if held.get(h) != w}
-        after = await graph.set_powers(changed) if changed else graph.monitor.latest_sample
-        held.update(changed)
-        reading = await graph.samples(samples, after=after + 1)
-        first = reading.first_sample if first < 0 else first
-        last = reading.last_sample
-        answer = reading.detectors_a - dark
+        columns = {h: step.powers_w[:, k] for k, h in enumerate(structure.heater_ids)
+                   if h in sections}
+        changed = {h: p for h, p in columns.items() if np.any(p != held.get(h, np.nan))}
+        rows, first_read, last = await graph.sweep(changed, len(step.powers_w), samples)
+        held.update({h: float(p[-1]) for h, p in changed.items()})
+        first = first_read if first < 0 else first
+        answer = rows - dark
     return found, first, last
 
 

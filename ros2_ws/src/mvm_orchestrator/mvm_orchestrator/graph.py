@@ -41,6 +41,8 @@ from .planning import PSI
 
 WAIT_SLICE_S = 0.2
 CALL_ATTEMPTS = 3
+SWEEP_LEAD_MIN = 8     # samples
+SWEEP_ATTEMPTS = 6
 
 
 class SectionClients(Node):
@@ -103,6 +105,8 @@ class GraphClient(ComposedOperations):
         # The verify step's receiver constants, once a program has them (analysis.measure).
         self.receiver_fit: ReceiverFit | None = None
         self.stop_requested: set[int] = set()   # ids of the goals a newer one preempts
+        # Samples ahead of the chip a sweep's schedules start (learnt from the last calls).
+        self._sweep_lead = SWEEP_LEAD_MIN
 
     def attach(self, executor: Executor) -> None:
         """Use ``executor`` (the one spinning the node) to resolve and wake futures."""
@@ -224,6 +228,81 @@ class GraphClient(ComposedOperations):
                          float(self.param('service_timeout_s')),
                          f'waiting for {", ".join(sections)} to report their powers')
         return self._changed(max(int(states[s].sample) for s in sections))
+
+    async def sweep(self, powers: dict[str, np.ndarray], points: int, samples: int
+                    ) -> tuple[np.ndarray, int, int]:
+        """Step held sections through ``powers`` (a power per point each), one call a section.
+
+        Each point lasts ``samples + 1`` chip samples: the first reading after
+        the change is skipped (the heaters settle), the others averaged. The
+        schedules start ahead of the chip by twice the samples the last calls
+        took; a section that got its call too late refuses it, and every
+        call is sent again further ahead. Returns every detector's mean
+        current per point and the first and last sample read.
+        """
+        every = samples + 1
+        for _ in range(SWEEP_ATTEMPTS):
+            before = self.monitor.latest_sample
+            start = before + (self._sweep_lead if powers else 0)
+            record = self.monitor.record(start + 2, start + points * every, self._executor)
+            try:
+                late, taken = await self._send_schedules(powers, start, every)
+            except BaseException:
+                record.cancel()
+                raise
+            if powers:   # twice what the calls took, so a slower batch still lands in time
+                self._sweep_lead = max(SWEEP_LEAD_MIN, 2 * (taken - before),
+                                       2 * self._sweep_lead if late else 0)
+            if late:
+                record.cancel()
+                self.logger.info(f'sweep calls arrived after sample {start}: starting '
+                                 f'{self._sweep_lead} samples ahead')
+                continue
+            try:
+                ids, currents = await self._await_in_slices(
+                    record, float(self.param('lock_timeout_s')),
+                    f'reading a sweep of {points} points')
+            finally:
+                record.cancel()
+            states = self.monitor.states
+            await self.until(lambda: all(states[s].heater_power_w == p[-1]
+                                         for s, p in powers.items()),
+                             float(self.param('service_timeout_s')),
+                             'waiting for the swept sections to report their last powers')
+            rows = []
+            for k in range(points):
+                low = start + k * every + 2
+                inside = (ids >= low) & (ids <= start + (k + 1) * every)
+                if not inside.any():
+                    raise OrchestratorError(f'no reading of sweep point {k} (samples {low}-'
+                                            f'{start + (k + 1) * every}) arrived')
+                rows.append(currents[inside].mean(axis=0))
+            self._changed(int(ids[-1]))
+            return np.array(rows), int(ids[0]), int(ids[-1])
+        raise OrchestratorError(f'the sweep calls arrived late {SWEEP_ATTEMPTS} times '
+                                f'(last lead {self._sweep_lead} samples)')
+
+    async def _send_schedules(self, powers: dict[str, np.ndarray], start: int, every: int
+                              ) -> tuple[bool, int]:
+        """Send each section its schedule from ``start``: whether one came late, the latest sample.
+
+        The latest sample is the newest any section had answered when its
+        call arrived; a refusal for any reason but lateness raises.
+        """
+        requests = {s: SetPower.Request(power_w=float(p[-1]), schedule_w=[float(v) for v in p],
+                                        start_sample=start, samples_per_point=every)
+                    for s, p in powers.items()}
+        responses = await self._gather([self._call(self._set_power[s], r,
+                                                   f'set_power schedule of {s}')
+                                        for s, r in requests.items()])
+        late = False
+        for section_id, response in zip(requests, responses):
+            if response.success:
+                continue
+            if response.latest_sample < start:
+                raise OrchestratorError(f'{section_id} refused its sweep: {response.message}')
+            late = True
+        return late, max((int(r.latest_sample) for r in responses), default=start)
 
     def _changed(self, sample: int) -> int:
         """Note that readings from ``sample`` on show the latest change; returns it.

@@ -38,6 +38,15 @@ class _Collection:
     sample_ids: list[int] = field(default_factory=list)
 
 
+@dataclass
+class _Window:
+    first: int
+    last: int
+    future: Future
+    sample_ids: list[int] = field(default_factory=list)
+    detectors: list[np.ndarray] = field(default_factory=list)
+
+
 class MeshMonitor(Node):
     """Subscribes to every section's state and to the chip's photocurrents.
 
@@ -69,6 +78,7 @@ class MeshMonitor(Node):
         self._dark_receivers = np.zeros(self._receivers.shape)
         self.dark_count = 0
         self._collections: list[_Collection] = []
+        self._windows: list[_Window] = []
         self._waiters: list[tuple[Callable[[], bool], Future]] = []
         for section_id in structure.all_section_ids:
             self.create_subscription(
@@ -127,12 +137,25 @@ class MeshMonitor(Node):
             self._collections.append(_Collection(samples, after, laser_on, future))
         return future
 
-    def cancel_waits(self) -> None:
-        """Drop every pending wait and collection (their futures are cancelled)."""
+    def record(self, first: int, last: int, executor: Executor) -> Future:
+        """Future of the lit samples ``first..last``: their ids and every detector's currents.
+
+        It resolves once a sample ``>= last`` arrives; a lost sample is
+        simply absent (``all_detectors`` only).
+        """
+        future = Future(executor=executor)
         with self._lock:
-            futures = [f for _, f in self._waiters] + [c.future for c in self._collections]
+            self._windows.append(_Window(first, last, future))
+        return future
+
+    def cancel_waits(self) -> None:
+        """Drop every pending wait, collection and record (their futures are cancelled)."""
+        with self._lock:
+            futures = [f for _, f in self._waiters] + [c.future for c in self._collections] \
+                + [w.future for w in self._windows]
             self._waiters.clear()
             self._collections.clear()
+            self._windows.clear()
         for future in futures:
             future.cancel()
         self._wake()
@@ -159,7 +182,7 @@ class MeshMonitor(Node):
         sample, laser_on, stamp = int(message.sample), bool(message.laser_on), \
             message.header.stamp
         currents, rx, every = values[self._outputs], values[self._receivers], values[:self._n_all]
-        finished: list[tuple[Future, Reading]] = []
+        finished: list[tuple[Future, Any]] = []
         with self._lock:
             stamp_ns = stamp.sec * 1_000_000_000 + stamp.nanosec
             if sample > self.latest_sample:
@@ -185,6 +208,14 @@ class MeshMonitor(Node):
                         np.mean(collection.receivers, axis=0),
                         min(collection.sample_ids), max(collection.sample_ids),
                         len(collection.sample_ids), np.mean(collection.detectors, axis=0))))
+            for window in list(self._windows):
+                if laser_on and window.first <= sample <= window.last:
+                    window.sample_ids.append(sample)
+                    window.detectors.append(every)
+                if sample >= window.last:
+                    self._windows.remove(window)
+                    finished.append((window.future, (np.array(window.sample_ids, dtype=int),
+                                                     np.array(window.detectors))))
         for future, reading in finished:
             future.set_result(reading)
         self._check_waiters()

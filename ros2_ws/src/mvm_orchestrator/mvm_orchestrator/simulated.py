@@ -185,6 +185,21 @@ class SimulatedGraph(ComposedOperations):
         self.loop.set_powers(bank.power)
         return self._changed(self.loop.ticks)
 
+    async def sweep(self, powers: dict[str, np.ndarray], points: int, samples: int
+                    ) -> tuple[np.ndarray, int, int]:
+        bank, first = self.loop.bank, self.loop.ticks
+        swept = [self.index[s] for s in powers]
+        columns = np.array(list(powers.values())).reshape(len(swept), points)
+        rows = []
+        for k in range(points):
+            if swept:
+                bank.power[swept] = columns[:, k]
+                self.loop.set_powers(bank.power)
+            self._tick()   # the reading the graph skips
+            rows.append(np.mean([self._tick() for _ in range(samples)], axis=0))
+        return (np.array(rows)[:, :self.structure.n_transparent], first,
+                self._changed(self.loop.ticks - 1))
+
     def _changed(self, sample: int) -> int:
         self.changed_at = max(self.changed_at, sample)
         return sample

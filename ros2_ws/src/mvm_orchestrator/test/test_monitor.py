@@ -71,6 +71,26 @@ def test_a_new_wait_asks_only_its_own_predicate_and_a_message_asks_the_rest(moni
     executor.shutdown()
 
 
+def test_a_record_keeps_the_lit_samples_of_its_window_and_ends_at_its_last(ros_context):
+    from photonic_interfaces.msg import Photocurrents
+    from rclpy.executors import SingleThreadedExecutor
+    structure = make_structure('mesh', 4, 'clements')
+    monitor = MeshMonitor(structure, all_detectors=True, context=ros_context)
+    executor = SingleThreadedExecutor(context=ros_context)
+    n = len(structure.detector_ids)
+    record = monitor.record(5, 8, executor)
+    for sample in range(4, 8):
+        monitor._on_photocurrents(Photocurrents(sample=sample, laser_on=sample != 6,
+                                                currents_a=[float(sample)] * n))
+    assert not record.done()
+    monitor._on_photocurrents(Photocurrents(sample=9, laser_on=True, currents_a=[9.0] * n))
+    ids, currents = record.result()   # sample 8 was lost: 9 ends the window
+    assert ids.tolist() == [5, 7]     # 4 before it, 6 dark, 9 after it
+    assert currents.shape == (2, structure.n_transparent) and currents[:, 0].tolist() == [5, 7]
+    executor.shutdown()
+    monitor.destroy_node()
+
+
 def test_the_sections_clients_live_on_a_participant_of_their_own(ros_context):
     # Beside the monitor's readers, their ~1000 reply readers slowed what the
     # participant takes in; on the orchestrator's node, its executor's wait set.

@@ -20,7 +20,6 @@ import pytest
 
 from mvm_orchestrator.bringup import characterise
 from mvm_orchestrator.errors import OrchestratorError
-from mvm_orchestrator.analysis import Reading
 from mvm_orchestrator.planning import Planner
 from mvm_orchestrator.simulated import run_experiment, SimulatedGraph
 
@@ -66,15 +65,14 @@ class ChipGraph:
     async def set_input_vector(self, vector: np.ndarray) -> tuple[np.ndarray, int]:
         return self.chip.set_input_vector(vector), self.sample
 
-    async def set_powers(self, powers: dict[str, float]) -> int:
-        self.sent.append(dict(powers))
-        self.powers.update(powers)
-        return self.sample
-
-    async def samples(self, count: int, after: int | None = None) -> Reading:
-        first = self.sample
-        detectors = np.mean([self._step() for _ in range(count)], axis=0)
-        return Reading(np.zeros(0), np.zeros((4, 0)), first, self.sample - 1, count, detectors)
+    async def sweep(self, powers: dict[str, np.ndarray], points: int, samples: int
+                    ) -> tuple[np.ndarray, int, int]:
+        self.sent.append({s: np.array(p) for s, p in powers.items()})
+        first, rows = self.sample, []
+        for k in range(points):
+            self.powers.update({s: float(p[k]) for s, p in powers.items()})
+            rows.append(np.mean([self._step() for _ in range(samples)], axis=0))
+        return np.array(rows), first, self.sample - 1
 
 
 @pytest.fixture
@@ -90,9 +88,12 @@ def test_bring_up_driver_finds_a_noiseless_chips_couplers(chip):
     truth = chip.passive_truth().coupler_errors
     assert np.allclose(found.model.coupler_errors, truth, atol=1e-6)
     assert 0 <= first < last < graph.sample
-    # Every step sends only the powers that changed, and only to held sections.
-    held = set(graph.mesh_sections + graph.screen)
-    assert all(step and set(step) <= held for step in graph.sent)
+    # Every sweep schedules only held sections, and only those whose power changes.
+    held, now = set(graph.mesh_sections + graph.screen), {}
+    for step in graph.sent:
+        assert step and set(step) <= held
+        assert all(np.any(p != now.get(s, -1.0)) for s, p in step.items())
+        now.update({s: p[-1] for s, p in step.items()})
 
 
 def test_bring_up_needs_the_characterisation_parameter(chip):

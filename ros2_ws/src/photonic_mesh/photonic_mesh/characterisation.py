@@ -158,17 +158,18 @@ class SetInput:
 
 
 @dataclass(frozen=True)
-class Read:
-    """A step of the procedure: hold every heater at ``powers_w`` (heater order), settle, read.
+class Sweep:
+    """A step of the procedure: hold each row of ``powers_w`` (points x heaters) in turn, read.
 
-    The answer is every detector's mean current over the samples, dark
-    subtracted, in detector order.
+    The answer has a row per point: every detector's mean current over the
+    point's samples, dark subtracted, in detector order. A sweep's points are
+    known in advance, so a graph can time them all with one call per heater.
     """
 
     powers_w: FloatArray
 
 
-Step = SetInput | Read
+Step = SetInput | Sweep
 Procedure = Generator[Step, FloatArray | None, Characterisation]
 
 
@@ -205,18 +206,21 @@ def characterise_mesh(chip: Chip, rng: np.random.Generator, passes: int = 12,
                 chip.set_input_vector(step.vector)
                 answer = None
                 continue
-            volts = chip.heater_voltages_for_powers(step.powers_w)
-            for _ in range(settle):
-                chip.step(volts, dt)
-            answer = np.mean([chip.step(volts, dt) for _ in range(samples)], axis=0) - dark
-            ticks += settle + samples
+            rows = []
+            for powers in step.powers_w:
+                volts = chip.heater_voltages_for_powers(powers)
+                for _ in range(settle):
+                    chip.step(volts, dt)
+                rows.append(np.mean([chip.step(volts, dt) for _ in range(samples)], axis=0))
+                ticks += settle + samples
+            answer = np.array(rows) - dark
     except StopIteration as done:
         found: Characterisation = done.value
     return replace(found, ticks=ticks)
 
 
 class Characteriser:
-    """The bring-up procedure, free of I/O: it yields ``SetInput`` and ``Read`` steps.
+    """The bring-up procedure, free of I/O: it yields ``SetInput`` and ``Sweep`` steps.
 
     ``period_w`` and ``p_max_w`` are the heaters' nominal power per period and
     range (datasheet figures, not the chip's truth). Two routed passes (light
@@ -253,15 +257,10 @@ class Characteriser:
     def _sweep(self, heaters: NDArray[np.int64], detectors: tuple[NDArray[np.int64], ...]
                ) -> Generator[Step, FloatArray | None, tuple[FloatArray, ...]]:
         """Step ``heaters`` through ``base + sweep``; each detector set's readings per point."""
-        base = self.powers[heaters].copy()
-        readings = []
-        for offset in self.sweep:
-            self.powers[heaters] = base + offset
-            reading = yield Read(self.powers.copy())
-            assert reading is not None
-            readings.append(reading)
-        self.powers[heaters] = base
-        data = np.array(readings)
+        points = np.tile(self.powers, (len(self.sweep), 1))
+        points[:, heaters] += self.sweep[:, None]
+        data = yield Sweep(points)
+        assert data is not None
         return tuple(data[:, d] for d in detectors)
 
     def _add(self, group: NDArray[np.int64], **estimates: tuple[FloatArray, FloatArray]) -> None:

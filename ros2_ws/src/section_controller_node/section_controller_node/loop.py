@@ -8,11 +8,13 @@ detector's dark current; lit samples give
 sinusoid's amplitude), steps the loop with ``dt`` from the stamps of
 consecutive samples and returns the heater power to command. Plain floats
 throughout: numpy's per-call cost on one section's handful of numbers was
-most of a controller's callback.
+most of a controller's callback. A held loop can step through a
+``PowerSchedule`` (a heater sweep timed by the chip's samples).
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 import math
 from typing import Any, Optional
 
@@ -30,6 +32,28 @@ def make_section(values: dict[str, Any], power_w: float, active: bool) -> Scalar
     section.power = float(power_w)
     section.active = active
     return section
+
+
+@dataclass(frozen=True)
+class PowerSchedule:
+    """Powers a held section answers with, ``every`` samples each from ``start``, then ``then``."""
+
+    start: int
+    every: int
+    powers: tuple[float, ...]
+    then: float
+
+    @property
+    def end(self) -> int:
+        """Return the first sample answered with ``then``."""
+        return self.start + self.every * len(self.powers)
+
+    def power_at(self, sample: int) -> Optional[float]:
+        """Return the power for ``sample`` (None before the start: the held one stays)."""
+        if sample < self.start:
+            return None
+        k = (sample - self.start) // self.every
+        return self.powers[k] if k < len(self.powers) else self.then
 
 
 class SectionLoop:
@@ -50,11 +74,17 @@ class SectionLoop:
         self.loop_period_s = float('nan')
         self.measured_pr = float('nan')
         self.amplitude = float('nan')
+        self.schedule: Optional[PowerSchedule] = None
 
     @property
     def power_w(self) -> float:
         """Return the heater power the loop commands (W)."""
         return self.section.power
+
+    @property
+    def latest_sample(self) -> Optional[int]:
+        """Return the newest sample answered (None before the first)."""
+        return self._last_sample
 
     @property
     def target_pr(self) -> float:
@@ -104,10 +134,19 @@ class SectionLoop:
         if self._last_stamp_s is not None and stamp_s - self._last_stamp_s > 0:
             dt = stamp_s - self._last_stamp_s
         self._last_stamp_s = stamp_s
-        self._last_sample = int(msg.sample)
+        sample = self._last_sample = int(msg.sample)
         self.loop_period_s = dt
         currents = self._currents(msg)
         section = self.section
+        schedule = self.schedule
+        if schedule is not None:
+            scheduled = schedule.power_at(sample)
+            if active:
+                self.schedule = None
+            elif scheduled is not None:
+                section.power = scheduled
+                if sample >= schedule.end:
+                    self.schedule = None
         if currents is not None and not msg.laser_on:
             self.dark_count += 1
             count, dark = self.dark_count, self._dark
@@ -121,6 +160,7 @@ class SectionLoop:
         return section.power
 
     def _restart_stream(self) -> None:
+        self.schedule = None
         self._last_sample = None
         self._last_stamp_s = None
         self._dark = [0.0] * len(self._dark)

@@ -40,7 +40,7 @@ from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackRet
 from rclpy.parameter import Parameter
 
 from .lifecycle import guard_change_state_service
-from .loop import make_section, SectionLoop
+from .loop import make_section, PowerSchedule, SectionLoop
 from .parameters import CONTROL_PARAMETERS, parameter_table, STRUCTURAL_PARAMETERS, \
     validation_error
 from .startup import after_chip_voltage, after_observers
@@ -417,22 +417,49 @@ class SectionController(LifecycleNode):
 
     def _on_set_power(self, request: SetPower.Request,
                       response: SetPower.Response) -> SetPower.Response:
-        """Hold the heater at a given power; only while the loop is open."""
-        power = float(request.power_w)
-        p_max = float(self.get_parameter('p_max_w').value)
-        if self._loop is None:
-            response.message = 'the node is not configured'
-        elif self._active:
-            response.message = 'the loop is closed (active): deactivate it before setting a power'
-        elif not (math.isfinite(power) and 0.0 <= power <= p_max):
-            response.message = f'power_w must lie in [0, p_max_w = {p_max:g}] W, got {power!r}'
+        """Hold the heater at a given power, or step through a schedule first; loop open only."""
+        loop = self._loop
+        response.latest_sample = (loop.latest_sample or 0) if loop is not None else 0
+        reason = self._power_request_error(request)
+        if reason:
+            response.message = reason
+            self.get_logger().warning(f'set_power({request.power_w!r}) rejected: {reason}')
+            return response
+        power, schedule = float(request.power_w), [float(p) for p in request.schedule_w]
+        if schedule:
+            loop.schedule = PowerSchedule(int(request.start_sample),
+                                          int(request.samples_per_point), tuple(schedule), power)
+            self.get_logger().debug(
+                f'{len(schedule)} powers from sample {request.start_sample}, '
+                f'{request.samples_per_point} samples each, then {power:.6g} W (set_power)')
         else:
-            self._loop.section.power = power
-            response.success = True
+            loop.schedule = None
+            loop.section.power = power
             self.get_logger().info(f'holding {power:.6g} W (set_power)')
-        if not response.success:
-            self.get_logger().warning(f'set_power({power!r}) rejected: {response.message}')
+        response.success = True
         return response
+
+    def _power_request_error(self, request: SetPower.Request) -> str:
+        """Say what is wrong with a set_power request ('' if nothing)."""
+        loop = self._loop
+        if loop is None:
+            return 'the node is not configured'
+        if self._active:
+            return 'the loop is closed (active): deactivate it before setting a power'
+        p_max = float(self.get_parameter('p_max_w').value)
+        for name, value in [('power_w', request.power_w)] + [
+                (f'schedule_w[{k}]', v) for k, v in enumerate(request.schedule_w)]:
+            if not (math.isfinite(value) and 0.0 <= value <= p_max):
+                return f'{name} must lie in [0, p_max_w = {p_max:g}] W, got {value!r}'
+        if len(request.schedule_w) == 0:
+            return ''
+        if request.samples_per_point < 1:
+            return 'samples_per_point must be >= 1 with a schedule, got 0'
+        latest = loop.latest_sample
+        if latest is not None and request.start_sample <= latest:
+            return (f'start_sample {request.start_sample} has passed: the section has '
+                    f'answered sample {latest}; a schedule must start after it')
+        return ''
 
     def _publish_diagnostics(self) -> None:
         """Publish lock state, loop period and answered samples on /diagnostics."""

@@ -8,7 +8,7 @@ from photonic_interfaces.msg import Photocurrents
 from photonic_mesh.control import ControllerConfig
 from photonic_mesh.scalar_loop import scalar_reading, ScalarSection
 from photonic_mesh.structure import make_structure
-from section_controller_node.loop import SectionLoop
+from section_controller_node.loop import PowerSchedule, SectionLoop
 from section_controller_node.wiring import local_wiring
 
 SECTION = 'out_r1_delta'   # a screen section: a receiver's diodes and an output MZI's
@@ -113,3 +113,21 @@ def test_a_reading_of_another_chip_or_with_nan_holds_the_power():
     currents[loop.wiring.sensor_detector] = float('nan')
     assert loop.step(reading(1, currents), DT, True) == held
     assert any('non-finite' in line for line in logger.lines)
+
+
+def test_a_held_loop_steps_through_its_schedule_by_sample_then_holds_the_last_power():
+    loop, _ = make_loop()
+    loop.schedule = PowerSchedule(start=3, every=2, powers=(0.02, 0.03), then=0.04)
+    powers = [loop.step(reading(k, lit(loop)), DT, False) for k in range(9)]
+    assert powers == [0.01, 0.01, 0.01, 0.02, 0.02, 0.03, 0.03, 0.04, 0.04]
+    assert loop.schedule is None   # done: later set_power calls start afresh
+
+
+def test_a_schedule_follows_the_sample_numbers_not_the_messages_and_ends_on_activation():
+    loop, _ = make_loop()
+    loop.schedule = PowerSchedule(start=2, every=3, powers=(0.02, 0.03), then=0.04)
+    # Samples 3 and 4 never arrive: sample 5 is the second point's.
+    assert [loop.step(reading(k, lit(loop)), DT, False) for k in (0, 2, 5)] == [0.01, 0.02, 0.03]
+    loop.step(reading(6, lit(loop)), DT, True)   # the loop closes: the schedule is dropped
+    assert loop.schedule is None
+    assert PowerSchedule(start=2, every=3, powers=(0.02, 0.03), then=0.04).end == 8

@@ -287,6 +287,30 @@ def test_set_power_holds_an_open_loop_and_is_refused_while_closed(graph_factory)
     assert graph.run_until_locked() is not None
 
 
+def test_set_power_with_a_schedule_steps_the_held_heater_by_sample(graph_factory):
+    graph = graph_factory(targets={'gen_r0_psi': (0.5, 1)}, activate=False)
+    client = graph.listener.create_client(SetPower, names.set_power('gen_r0_psi'))
+    assert call(graph, client, SetPower.Request(power_w=0.0)).success
+    graph.chip.step()
+    start = graph.chip.sample + 2
+    for request, reason in [
+            (dict(schedule_w=[0.01, 0.5]), 'schedule_w[1] must lie in [0, p_max_w'),
+            (dict(schedule_w=[0.01]), 'samples_per_point must be >= 1'),
+            (dict(schedule_w=[0.01], samples_per_point=1, start_sample=graph.chip.sample),
+             f'start_sample {graph.chip.sample} has passed')]:
+        response = call(graph, client, SetPower.Request(power_w=0.0, **request))
+        assert not response.success and reason in response.message, response.message
+        assert response.latest_sample == graph.chip.sample
+    response = call(graph, client, SetPower.Request(
+        power_w=0.03, schedule_w=[0.01, 0.02], start_sample=start, samples_per_point=2))
+    assert response.success, response.message
+    commands = {}
+    for _ in range(7):
+        command = graph.chip.step()['gen_r0_psi']
+        commands[command.sample] = command.power_w
+    assert [commands[start + k] for k in range(-1, 5)] == [0.0, 0.01, 0.01, 0.02, 0.02, 0.03]
+
+
 def test_set_target_service_and_latched_config(graph_factory):
     graph = graph_factory(targets={'mzi_c0_r0_theta': (0.6836, 1)})
     client = graph.listener.create_client(SetTarget, names.set_target('mzi_c0_r0_theta'))
