@@ -142,6 +142,8 @@ class GroundTruthLog:
             if len(subscriptions) == 1:
                 subscriptions.append(node.create_subscription(
                     GroundTruth, names.GROUND_TRUTH, self.on_message, qos.TELEMETRY))
+                # One reading was all it needed: every later one cost the chip a send.
+                node.destroy_subscription(subscriptions[0])
         subscriptions.append(node.create_subscription(
             Photocurrents, names.PHOTOCURRENTS, on_first_reading, qos.LOCKSTEP))
 
