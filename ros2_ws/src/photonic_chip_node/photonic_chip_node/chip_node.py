@@ -75,6 +75,7 @@ from .readings import SampleMessages, truth_message
 from .services import ChipServices
 
 _STARTUP_POLL_S = 0.05
+_STARTUP_REPORT_S = 10.0
 _DIAGNOSTICS_PERIOD_S = 1.0
 _WARN_THROTTLE_S = 1.0
 
@@ -143,6 +144,7 @@ class ChipNode(ChipServices, Node):
         self._strays_seen: set[str] = set()
         self._last_timeout_missing: tuple[str, ...] = ()
         self._created_s = time.monotonic()
+        self._startup_reported_s = 0.0   # wall time after the start of the last wait report
         self._rate_window = (time.monotonic(), 0)
 
         self._make_publishers(structure)
@@ -426,11 +428,25 @@ class ChipNode(ChipServices, Node):
             topics += (names.GROUND_TRUTH,)
         return sections, topics
 
+    def startup_status(self, sections: tuple[str, ...], topics: tuple[str, ...],
+                       waited: float) -> str:
+        """Say what sample 0 still waits for (``unconnected``'s answer)."""
+        expected = len(self._book.expected)
+        return (f'waiting for sample 0 ({waited:.0f} s): {expected - len(sections)} of '
+                f'{expected} expected sections connected (missing: {list_ids(sections) or "none"}'
+                f'); topics with too few readers: {list_ids(topics) or "none"}; starting anyway '
+                f'{self._startup_timeout_s:g} s after the start (startup_timeout_s)')
+
     def _on_startup_poll(self) -> None:
         sections, topics = self.unconnected()
         waited = time.monotonic() - self._created_s
         if sections or topics:
             if waited < self._startup_timeout_s:
+                # A chip that waits in silence looks hung (a controller waiting for
+                # an observer that was not started, say).
+                if waited >= self._startup_reported_s + _STARTUP_REPORT_S:
+                    self._startup_reported_s = waited
+                    self.get_logger().info(self.startup_status(sections, topics, waited))
                 return
             self.get_logger().warning(
                 f'started after {waited:.1f} s (startup_timeout_s) with sections missing: '

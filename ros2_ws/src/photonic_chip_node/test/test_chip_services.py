@@ -180,6 +180,14 @@ def test_parameters_are_validated_with_clear_reasons(graph):
     assert results[0].successful
 
 
+def test_a_chip_waiting_for_sample_0_says_what_for(graph):
+    chip = graph.chip(chip='paper', startup_timeout_s=600.0)
+    text = chip.startup_status(*chip.unconnected(), 12.3)
+    assert text.startswith('waiting for sample 0 (12 s): 0 of 3 expected sections connected '
+                           '(missing: gen_r0_psi, '), text
+    assert 'starting anyway 600 s after the start (startup_timeout_s)' in text
+
+
 def test_the_laser_power_is_set_at_runtime_within_the_profiles_limit(graph):
     chip = graph.chip(chip='mesh', n_modes=4, startup_timeout_s=600.0)
     assert chip._chip.total_optical_power_w == chip.profile.optical_power_w
