@@ -261,7 +261,8 @@ def _row(n: int, seeds: tuple[int, int], result: dict, simulated: bool) -> list:
     return [n, f'{seeds[0]} / {seeds[1]}', program['samples_to_lock'],
             f'{program["estimated_fidelity"]:.6f} / '
             f'{program["estimated_fidelity_free_output_phases"]:.6f}',
-            f'{truth["fidelity"]:.6f} / {truth["fidelity_free_output_phases"]:.6f}',
+            ('unavailable' if truth['fidelity'] is None else f'{truth["fidelity"]:.6f}')
+            + f' / {truth["fidelity_free_output_phases"]:.6f}',
             f'{summary["power_bits"]:.2f} / {summary["power_rmse"]:.4f}',
             f'{summary["phase_bits"]:.2f} / {1e3 * summary["phase_mean_abs_rad"]:.0f} mrad',
             wall] + extra

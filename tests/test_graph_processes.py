@@ -16,7 +16,7 @@ from graph_harness import CONFIG_DIR, photonic, start_up, up_until_locked
 from photonic_interfaces.msg import GroundTruth, HeaterCommand, SectionState
 from photonic_mesh.structure import make_structure
 from photonic_ros import names, qos
-from photonic_ros.runner import make_executor
+from photonic_ros.runner import make_executor, SHUTDOWN_LIMIT_S
 
 pytestmark = pytest.mark.ros
 
@@ -204,10 +204,26 @@ def test_children_die_with_a_killed_up(ros_context, spin_until, tmp_path, fastdd
         children = _pids(log)
     finally:
         _reap(process)
-    deadline = time.monotonic() + 30
+    # Each child got SIGTERM from the kernel; its own watchdog bounds the stop.
+    deadline = time.monotonic() + SHUTDOWN_LIMIT_S + 10
     while any(_alive(pid) for pid in children.values()) and time.monotonic() < deadline:
         time.sleep(0.1)  # polling for processes to exit, with a deadline
-    assert not [name for name, pid in children.items() if _alive(pid)]
+    left = [name for name, pid in children.items() if _alive(pid)]
+    if left:
+        # Where they are stuck (the runner's SIGUSR1 stack dump), then end them.
+        for name in left:
+            os.kill(children[name], signal.SIGUSR1)
+        _wait_for_text(log, 'most recent call first', 10.0)
+        for name in left:
+            os.kill(children[name], signal.SIGKILL)
+        pytest.fail(f'{left} alive {SHUTDOWN_LIMIT_S + 10:g} s after their photonic up was '
+                    f'killed; their stacks:\n{log.read_text()[-6000:]}')
+
+
+def _wait_for_text(path: Path, text: str, timeout_s: float) -> None:
+    deadline = time.monotonic() + timeout_s
+    while text not in path.read_text() and time.monotonic() < deadline:
+        time.sleep(0.1)  # polling a log another process writes, with a deadline
 
 
 def test_bad_config_is_a_clear_error_and_starts_nothing(tmp_path):

@@ -264,7 +264,7 @@ class ChipNode(ChipServices, Node):
         self._receiver_publisher = self.create_publisher(ReceiverReadings, names.RECEIVERS,
                                                          qos.LOCKSTEP_PUB)
         self._truth_publisher = self.create_publisher(GroundTruth, names.GROUND_TRUTH,
-                                                      qos.TELEMETRY_PUB)
+                                                      qos.GROUND_TRUTH_PUB)
         self._clock_publisher = (self.create_publisher(ClockMessage, names.CLOCK,
                                                        qos.LOCKSTEP_PUB)
                                  if self._lockstep else None)

@@ -98,7 +98,9 @@ class GroundTruthLog:
     Evaluation only. ``listen`` subscribes at once when the chip waits for
     this reader too (``photonic mvm`` starting the chip adds one to its
     ``wait_for_observers``); otherwise once the chip publishes, since an earlier
-    subscription would take the place the chip keeps for the recorder.
+    subscription would take the place the chip keeps for the recorder. It asks
+    for what the chip offers (transient local, the lockstep depth), so a late
+    match still brings the samples the chip holds.
     """
 
     KEEP_SAMPLES = 100_000
@@ -133,7 +135,7 @@ class GroundTruthLog:
         from photonic_ros import names, qos
         if at_once:
             node.create_subscription(GroundTruth, names.GROUND_TRUTH, self.on_message,
-                                     qos.TELEMETRY)
+                                     qos.GROUND_TRUTH_PUB)
             return
         subscriptions: list[Any] = []
 
@@ -141,14 +143,20 @@ class GroundTruthLog:
             self.heard()
             if len(subscriptions) == 1:
                 subscriptions.append(node.create_subscription(
-                    GroundTruth, names.GROUND_TRUTH, self.on_message, qos.TELEMETRY))
+                    GroundTruth, names.GROUND_TRUTH, self.on_message, qos.GROUND_TRUTH_PUB))
                 # One reading was all it needed: every later one cost the chip a send.
                 node.destroy_subscription(subscriptions[0])
         subscriptions.append(node.create_subscription(
             Photocurrents, names.PHOTOCURRENTS, on_first_reading, qos.LOCKSTEP))
 
-    def fidelities(self, target: np.ndarray, calibration_sample: int) -> dict[str, float]:
-        """Fidelity of the latest matrix, free and against the calibrated reference."""
+    def fidelities(self, target: np.ndarray, calibration_sample: int) -> dict[str, Any]:
+        """Fidelity of the latest matrix, free and against the calibrated reference.
+
+        With an output screen, ``fidelity`` needs the screen's phases while
+        off at the calibration; when none was heard it is None and
+        ``fidelity_unavailable`` says why (a figure without that reference
+        would measure the screen's own phases, not the programming).
+        """
         from photonic_mesh.metrics import fidelity, fidelity_free_output_phases
         msg = self.latest
         if msg is None:
@@ -156,20 +164,38 @@ class GroundTruthLog:
         n = int(msg.n_modes)
         actual = (np.asarray(msg.unitary_real) + 1j * np.asarray(msg.unitary_imag)
                   ).reshape(n, n)
-        result = {'sample': int(msg.sample),
-                  'fidelity_free_output_phases': fidelity_free_output_phases(target, actual),
-                  'unitary_real': actual.real.tolist(), 'unitary_imag': actual.imag.tolist()}
-        if not self.screen:
+        result: dict[str, Any] = {
+            'sample': int(msg.sample),
+            'fidelity_free_output_phases': fidelity_free_output_phases(target, actual),
+            'unitary_real': actual.real.tolist(), 'unitary_imag': actual.imag.tolist()}
+        if not self._screen_heaters:
             result['fidelity'] = fidelity(target, actual)
             return result
         before = [k for k in self.screen if k <= calibration_sample]
         if not before:
-            raise ExperimentError(f'no ground truth with the screen off at or before the '
-                                  f'calibration sample {calibration_sample}')
+            heard = (f'the earliest heard was sample {min(self.screen)}' if self.screen
+                     else 'none was heard')
+            result['fidelity'] = None
+            result['fidelity_unavailable'] = (
+                f'no ground truth with the output screen off at or before the calibration '
+                f'sample {calibration_sample} ({heard})')
+            return result
         reference = np.exp(-1j * self.screen[max(before)])
         result['fidelity'] = fidelity(target, np.conj(reference)[:, None] * actual)
         result['reference_sample'] = max(before)
         return result
+
+    def describe(self, figures: dict[str, Any]) -> str:
+        """One line of what ``fidelities`` found."""
+        free = f'{figures["fidelity_free_output_phases"]:.6f} with output phases free'
+        if figures['fidelity'] is None:
+            return (f'ground truth (evaluation only, sample {figures["sample"]}): fidelity '
+                    f'{free}; against the calibration: unavailable, '
+                    f'{figures["fidelity_unavailable"]}')
+        return (f'ground truth (evaluation only, sample {figures["sample"]}): fidelity '
+                f'{figures["fidelity"]:.6f}, {free}'
+                + (' (output phases against the screen-off reference of the calibration)'
+                   if 'reference_sample' in figures else ''))
 
 
 class Experiment:
@@ -270,12 +296,7 @@ class Experiment:
             _spin_until(executor, lambda: truth.latest is not None, 30.0,
                         'waiting for the ground truth on /chip/ground_truth', self.stop)
             true_figures = truth.fidelities(target, int(program.calibration_sample))
-            console.print(
-                f'ground truth (evaluation only, sample {true_figures["sample"]}): fidelity '
-                f'{true_figures["fidelity"]:.6f}, '
-                f'{true_figures["fidelity_free_output_phases"]:.6f} with output phases free'
-                + (' (output phases against the screen-off reference of the calibration)'
-                   if 'reference_sample' in true_figures else ''))
+            console.print(truth.describe(true_figures))
             _spin_until(executor, client.service_is_ready, 30.0,
                         "waiting for the orchestrator's multiply service", self.stop)
             products = []
@@ -340,7 +361,7 @@ class Experiment:
                 'last_sample': int(response.last_sample)}
 
     def _report(self, program: Any, products: list[dict[str, Any]],
-                ground_truth: dict[str, float], console: Any,
+                ground_truth: dict[str, Any], console: Any,
                 bring_up: dict[str, Any] | None, timeline: dict[str, float]) -> dict[str, Any]:
         from rich.table import Table
         table = Table(title="matrix-vector products (measured by the chip's detectors and "

@@ -7,8 +7,12 @@ available for that long. Section states (every ``state_every`` samples
 and on each change) are published with the same depth: with telemetry's 50,
 a 16x16 bag lost states mid-run while every lockstep topic was whole. State
 that late joiners need (section configs) is reliable and transient local.
-Telemetry (ground truth, diagnostics) is reliable with a short queue, and
-the nodes read states with it too, so a slow viewer only delays itself.
+Telemetry (diagnostics) is reliable with a short queue, and the nodes read
+states with it too, so a slow viewer only delays itself. The ground truth
+(every ``truth_every`` samples) keeps the lockstep depth, and ``photonic
+mvm`` reads it transient local: it needs the messages up to the calibration,
+and its volatile reader with 50 once got none (a 4x4 calibration at sample
+343; a volatile reader whose half of the match lags misses what came before).
 
 Publishers of lockstep data, ground truth and diagnostics offer
 transient-local durability (``LOCKSTEP_PUB``, ``TELEMETRY_PUB``); the nodes'
@@ -29,6 +33,9 @@ LOCKSTEP = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
 TELEMETRY = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=50,
                        reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.VOLATILE)
+GROUND_TRUTH = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=LOCKSTEP.depth,
+                          reliability=ReliabilityPolicy.RELIABLE,
+                          durability=DurabilityPolicy.VOLATILE)
 # A value where only the newest counts (the recorder's progress): a lost one is
 # superseded by the next, where reliable delivery would hold the next back for a repair.
 NEWEST = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
@@ -48,3 +55,4 @@ def published(profile: QoSProfile) -> QoSProfile:
 
 LOCKSTEP_PUB = published(LOCKSTEP)
 TELEMETRY_PUB = published(TELEMETRY)
+GROUND_TRUTH_PUB = published(GROUND_TRUTH)

@@ -19,7 +19,8 @@ goes (the chip, until a recorder holds its last sample) says so in
 process still alive ``SHUTDOWN_LIMIT_S`` later prints every thread's stack
 and exits 1. It runs on a C thread, so it also ends a teardown stuck in C
 with the GIL held (seen in ``Node.destroy_node``), where no Python signal
-handler could run.
+handler could run. For the same reason SIGUSR1 prints every thread's stack
+and goes on (``kill -USR1 PID``: where a node that seems hung is).
 """
 
 from __future__ import annotations
@@ -56,9 +57,10 @@ class StopFlag:
         self.shutdown_limit_s = shutdown_limit_s
 
     def install(self) -> None:
-        """Handle SIGINT and SIGTERM by setting the flag."""
+        """Handle SIGINT and SIGTERM by setting the flag; SIGUSR1 prints the stacks."""
         for signum in (signal.SIGINT, signal.SIGTERM):
             signal.signal(signum, self._handle)
+        faulthandler.register(signal.SIGUSR1, file=sys.stderr, all_threads=True)
 
     def _handle(self, signum: int, frame: object) -> None:
         if not self.stop and self.shutdown_limit_s is not None:

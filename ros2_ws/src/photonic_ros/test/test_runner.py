@@ -1,4 +1,4 @@
-"""runner: a stop is bounded even when a node's teardown hangs; the executors it makes."""
+"""runner: a stop is bounded even when a teardown hangs; SIGUSR1's stacks; its executors."""
 
 import signal
 import subprocess
@@ -52,6 +52,16 @@ def test_a_hung_teardown_ends_with_every_threads_stack_after_the_shutdown_limit(
                 process.wait(0.1)  # returns early only if the process ended: asserted above
             except subprocess.TimeoutExpired:
                 pass
+        # SIGUSR1 prints the stacks, and the node goes on.
+        process.send_signal(signal.SIGUSR1)
+        while b'most recent call first' not in err.read_bytes():
+            assert process.poll() is None, err.read_text()
+            assert time.monotonic() < deadline, 'no stacks within 30 s of SIGUSR1'
+            try:
+                process.wait(0.1)  # returns early only if the process ended: asserted above
+            except subprocess.TimeoutExpired:
+                pass
+        assert process.poll() is None
         signalled = time.monotonic()
         process.send_signal(signal.SIGTERM)
         process.wait(20)
