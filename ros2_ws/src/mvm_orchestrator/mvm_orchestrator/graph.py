@@ -203,16 +203,26 @@ class GraphClient(ComposedOperations):
 
     # Graph operations ------------------------------------------------------
     async def set_targets(self, targets: dict[str, tuple[float, int]]) -> None:
-        """Give sections their (target PR, slope)."""
-        futures = []
+        """Give sections their (target PR, slope).
+
+        A section already given that target, whose last state reports it, is
+        not called again: a relock re-sent all 240 at 16x16.
+        """
+        states = self.monitor.states
+        futures, sent = [], {}
         for section_id, (pr, slope) in targets.items():
+            state = states.get(section_id)
+            if (self.targets.get(section_id) == (pr, slope) and state is not None
+                    and state.target_pr == pr and state.slope == slope):
+                continue
+            sent[section_id] = (pr, slope)
             futures.append(self._call(self._set_target[section_id],
                                       SetTarget.Request(target_pr=float(pr), slope=int(slope)),
                                       f'set_target of {section_id}'))
-        for section_id, response in zip(targets, await self._gather(futures)):
+        for section_id, response in zip(sent, await self._gather(futures)):
             if not response.success:
                 raise OrchestratorError(f'{section_id} refused its target: {response.message}')
-        self.targets.update(targets)
+        self.targets.update(sent)
 
     async def set_powers(self, powers: dict[str, float]) -> int:
         """Set held sections' heater powers (W); the first sample all report them."""
@@ -318,18 +328,23 @@ class GraphClient(ComposedOperations):
         verb = 'activate' if active else 'deactivate'
         transition = Transition.TRANSITION_ACTIVATE if active else Transition.TRANSITION_DEACTIVATE
         wanted = State.PRIMARY_STATE_ACTIVE if active else State.PRIMARY_STATE_INACTIVE
-        # Ask each node its lifecycle state: the last SectionState lags a transition.
+        # A section whose last state reports the lifecycle state wanted is left
+        # alone (each change is confirmed below by a state, so the monitor is not
+        # behind our own). Asking all 255 at 16x16 cost a product ~4 s. Any
+        # other is asked: its last state may predate a transition.
+        label = 'active' if active else 'inactive'
+        states = self.monitor.states
+        unsure = [s for s in sections if s not in states or states[s].lifecycle_state != label]
         current = await self._gather([self._call(self._get_state[s], GetState.Request(),
-                                                 f'lifecycle state of {s}') for s in sections])
-        todo = [s for s, r in zip(sections, current) if r.current_state.id != wanted]
+                                                 f'lifecycle state of {s}') for s in unsure])
+        todo = [s for s, r in zip(unsure, current) if r.current_state.id != wanted]
         futures = [self._call(self._change_state[s],
                               ChangeState.Request(transition=Transition(id=transition)),
                               f'{verb} {s}', retry=False) for s in todo]
         for section_id, response in zip(todo, await self._gather(futures)):
             if not response.success:
                 raise OrchestratorError(f'{section_id} did not {verb}')
-        await self.until(lambda: all(s in self.monitor.states and
-                                     bool(self.monitor.states[s].active) == active
+        await self.until(lambda: all(s in states and states[s].lifecycle_state == label
                                      for s in sections),
                          float(self.param('service_timeout_s')),
                          'waiting for the sections to report the lifecycle change')
