@@ -400,13 +400,16 @@ class GraphClient(ComposedOperations):
 
     async def samples(self, count: int, laser_on: bool = True, goal: Any = None,
                       after: int | None = None) -> Reading:
-        """Mean reading of ``count`` samples past ``after``, the latest seen and the last change.
+        """Mean reading of ``count`` samples past ``after`` and the last change.
 
-        The monitor can lag the chip; a change the chip reports the sample of
-        passes that sample as ``after``.
+        A change the chip reports the sample of passes that sample as
+        ``after``: the samples since, already heard, count (the monitor keeps
+        the recent ones), so the call's round trip costs none. Without
+        ``after``, only samples after the latest heard count, since a change
+        the chip does not report (a hold, a target) came at an unknown sample.
         """
-        start = max(self.monitor.latest_sample, self.changed_at,
-                    -1 if after is None else after)
+        start = max(self.changed_at,
+                    self.monitor.latest_sample if after is None else after)
         collection = self.monitor.collect(count, start, self._executor, laser_on)
         # A limit, not an estimate: a 16 x 16 graph steps a few samples per second.
         timeout = float(self.param('lock_timeout_s'))

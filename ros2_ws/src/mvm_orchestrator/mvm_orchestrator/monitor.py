@@ -47,11 +47,18 @@ class _Window:
     detectors: list[np.ndarray] = field(default_factory=list)
 
 
+# Samples the monitor keeps for a collection that starts in the past (about a
+# second at 1 kHz; a call to the chip took ~23 samples at 16x16).
+RECENT_SAMPLES = 1000
+
+
 class MeshMonitor(Node):
     """Subscribes to every section's state and to the chip's photocurrents.
 
     Each sample gives the output detectors and the receivers' diodes; with
     ``all_detectors`` also every transparent detector (what a bring-up needs).
+    The last ``RECENT_SAMPLES`` are kept, so a collection past a change the
+    chip reported reads the samples that came while its answer travelled.
     """
 
     def __init__(self, structure: ChipStructure, pr_window: int = 10,
@@ -78,6 +85,9 @@ class MeshMonitor(Node):
         self._dark_receivers = np.zeros(self._receivers.shape)
         self.dark_count = 0
         self._collections: list[_Collection] = []
+        # (sample, laser on, outputs, receivers, every detector) of the latest samples.
+        self._recent: deque[tuple[int, bool, np.ndarray, np.ndarray, np.ndarray]] = \
+            deque(maxlen=RECENT_SAMPLES)
         self._windows: list[_Window] = []
         self._waiters: list[tuple[Callable[[], bool], Future]] = []
         for section_id in structure.all_section_ids:
@@ -131,10 +141,21 @@ class MeshMonitor(Node):
 
     def collect(self, samples: int, after: int, executor: Executor,
                 laser_on: bool = True) -> Future:
-        """Future of the mean ``Reading`` of ``samples`` complete samples past ``after``."""
+        """Future of the mean ``Reading`` of ``samples`` complete samples past ``after``.
+
+        Samples past ``after`` already heard (of the last ``RECENT_SAMPLES``) count.
+        """
         future = Future(executor=executor)
+        collection = _Collection(samples, after, laser_on, future)
         with self._lock:
-            self._collections.append(_Collection(samples, after, laser_on, future))
+            for entry in self._recent:
+                if self._add(collection, *entry):
+                    break
+            else:
+                self._collections.append(collection)
+                return future
+        future.set_result(self._reading(collection))
+        self._wake()
         return future
 
     def record(self, first: int, last: int, executor: Executor) -> Future:
@@ -194,20 +215,13 @@ class MeshMonitor(Node):
                 self._dark_outputs += (currents - self._dark_outputs) / self.dark_count
                 self._dark_receivers += (rx - self._dark_receivers) / self.dark_count
                 self._dark_all += (every - self._dark_all) / self.dark_count
+            if self._recent and sample <= self._recent[-1][0]:
+                self._recent.clear()   # the chip started again: those were another run's
+            self._recent.append((sample, laser_on, currents, rx, every))
             for collection in list(self._collections):
-                if sample <= collection.after or laser_on != collection.laser_on:
-                    continue
-                collection.outputs.append(currents)
-                collection.receivers.append(rx)
-                collection.detectors.append(every)
-                collection.sample_ids.append(sample)
-                if len(collection.outputs) >= collection.samples:
+                if self._add(collection, sample, laser_on, currents, rx, every):
                     self._collections.remove(collection)
-                    finished.append((collection.future, Reading(
-                        np.mean(collection.outputs, axis=0),
-                        np.mean(collection.receivers, axis=0),
-                        min(collection.sample_ids), max(collection.sample_ids),
-                        len(collection.sample_ids), np.mean(collection.detectors, axis=0))))
+                    finished.append((collection.future, self._reading(collection)))
             for window in list(self._windows):
                 if laser_on and window.first <= sample <= window.last:
                     window.sample_ids.append(sample)
@@ -221,6 +235,24 @@ class MeshMonitor(Node):
         self._check_waiters()
         if finished:
             self._wake()
+
+    @staticmethod
+    def _add(collection: _Collection, sample: int, laser_on: bool, currents: np.ndarray,
+             rx: np.ndarray, every: np.ndarray) -> bool:
+        """Add one sample to ``collection`` if it belongs; return whether it is complete."""
+        if sample <= collection.after or laser_on != collection.laser_on:
+            return False
+        collection.outputs.append(currents)
+        collection.receivers.append(rx)
+        collection.detectors.append(every)
+        collection.sample_ids.append(sample)
+        return len(collection.outputs) >= collection.samples
+
+    @staticmethod
+    def _reading(collection: _Collection) -> Reading:
+        return Reading(np.mean(collection.outputs, axis=0), np.mean(collection.receivers, axis=0),
+                       min(collection.sample_ids), max(collection.sample_ids),
+                       len(collection.sample_ids), np.mean(collection.detectors, axis=0))
 
     def _check_waiters(self) -> None:
         with self._lock:

@@ -2,6 +2,7 @@
 
 import math
 
+import numpy as np
 from photonic_interfaces.msg import SectionState
 from photonic_mesh.structure import make_structure
 import pytest
@@ -87,6 +88,43 @@ def test_a_record_keeps_the_lit_samples_of_its_window_and_ends_at_its_last(ros_c
     ids, currents = record.result()   # sample 8 was lost: 9 ends the window
     assert ids.tolist() == [5, 7]     # 4 before it, 6 dark, 9 after it
     assert currents.shape == (2, structure.n_transparent) and currents[:, 0].tolist() == [5, 7]
+    executor.shutdown()
+    monitor.destroy_node()
+
+
+def test_a_collection_past_a_change_takes_the_samples_already_heard(ros_context):
+    from photonic_interfaces.msg import Photocurrents
+    from rclpy.executors import SingleThreadedExecutor
+    from mvm_orchestrator.monitor import RECENT_SAMPLES
+    structure = make_structure('mesh', 4, 'clements')
+    monitor = MeshMonitor(structure, context=ros_context)
+    executor = SingleThreadedExecutor(context=ros_context)
+    n = len(structure.detector_ids)
+    outputs, _ = structure.reading_indices()
+
+    def hear(sample, laser_on=True):
+        monitor._on_photocurrents(Photocurrents(sample=sample, laser_on=laser_on,
+                                                currents_a=[float(sample)] * n))
+    for sample in range(10):
+        hear(sample, laser_on=sample != 7)
+    # The change came at sample 5: 6, 8 and 9 are heard (7 was dark), 10 completes it.
+    collection = monitor.collect(4, 5, executor)
+    assert not collection.done()
+    hear(10)
+    reading = collection.result()
+    assert (reading.first_sample, reading.last_sample, reading.count) == (6, 10, 4)
+    assert reading.outputs_a.tolist() == [np.mean([6, 8, 9, 10])] * len(outputs)
+    # Enough heard already: done at once, with the first ones past the change.
+    assert monitor.collect(2, 7, executor).result().count == 2
+    assert monitor.collect(2, 7, executor).result().first_sample == 8
+    # Only the last RECENT_SAMPLES are kept.
+    for sample in range(11, 11 + RECENT_SAMPLES):
+        hear(sample)
+    assert monitor.collect(1, 0, executor).result().first_sample == 11
+    # A chip started again: what came before is another run's.
+    hear(3)
+    assert monitor.collect(1, 0, executor).result().first_sample == 3
+    assert not monitor.collect(1, 3, executor).done()
     executor.shutdown()
     monitor.destroy_node()
 
