@@ -37,6 +37,17 @@ runner.run(lambda: [Stuck()], shutdown_limit_s=2.0)
 """
 
 
+def _wait_for_output(process, path, text: bytes, errors, deadline: float, what: str) -> None:
+    """Wait until ``path`` holds ``text`` while ``process`` runs, until ``deadline``."""
+    while text not in path.read_bytes():
+        assert process.poll() is None, errors.read_text()
+        assert time.monotonic() < deadline, what
+        try:
+            process.wait(0.1)  # returns early only if the process ended: asserted above
+        except subprocess.TimeoutExpired:
+            pass
+
+
 def test_a_hung_teardown_ends_with_every_threads_stack_after_the_shutdown_limit(
         tmp_path, fastdds_shm_cleanup):
     out, err = tmp_path / 'stdout', tmp_path / 'stderr'
@@ -45,22 +56,11 @@ def test_a_hung_teardown_ends_with_every_threads_stack_after_the_shutdown_limit(
                                    stderr=stderr, stdin=subprocess.DEVNULL)
     try:
         deadline = time.monotonic() + 30
-        while b'ready' not in out.read_bytes():
-            assert process.poll() is None, err.read_text()
-            assert time.monotonic() < deadline, 'the node did not spin within 30 s'
-            try:
-                process.wait(0.1)  # returns early only if the process ended: asserted above
-            except subprocess.TimeoutExpired:
-                pass
+        _wait_for_output(process, out, b'ready', err, deadline, 'the node did not spin in 30 s')
         # SIGUSR1 prints the stacks, and the node goes on.
         process.send_signal(signal.SIGUSR1)
-        while b'most recent call first' not in err.read_bytes():
-            assert process.poll() is None, err.read_text()
-            assert time.monotonic() < deadline, 'no stacks within 30 s of SIGUSR1'
-            try:
-                process.wait(0.1)  # returns early only if the process ended: asserted above
-            except subprocess.TimeoutExpired:
-                pass
+        _wait_for_output(process, err, b'most recent call first', err, deadline,
+                         'no stacks within 30 s')
         assert process.poll() is None
         signalled = time.monotonic()
         process.send_signal(signal.SIGTERM)
