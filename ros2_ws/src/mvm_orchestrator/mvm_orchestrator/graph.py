@@ -9,6 +9,7 @@ latest change, so readings are taken only past what was asked for.
 
 from __future__ import annotations
 
+import threading
 import time
 from typing import Any, Callable, Coroutine
 
@@ -65,6 +66,26 @@ class SectionClients(Node):
         self.context.try_shutdown()
 
 
+class LazyClients(dict):
+    """Each section's client of one service, made on first use.
+
+    A program calls ``get_state`` only of a section its states do not
+    account for, and ``set_power`` of the few it holds at a power: made up
+    front, their ~500 clients were ~7 s of a loaded 16x16 start.
+    """
+
+    def __init__(self, node: Node, kind: Any, service: Callable[[str], str]) -> None:
+        super().__init__()
+        self._make = lambda s: node.create_client(kind, service(s))
+        self._lock = threading.Lock()   # the executor's threads share it
+
+    def __missing__(self, section_id: str) -> Any:
+        with self._lock:
+            if section_id not in self:
+                self[section_id] = self._make(section_id)
+            return self[section_id]
+
+
 class GraphClient(ComposedOperations):
     """The sections' and the chip's services and the monitor's readings, for one node.
 
@@ -89,11 +110,12 @@ class GraphClient(ComposedOperations):
 
         def clients(kind: Any, service: Callable[[str], str]) -> dict[str, Any]:
             return {s: section_clients.create_client(kind, service(s)) for s in sections}
-        self._set_power = clients(SetPower, names.set_power)
+        self._set_power = LazyClients(section_clients, SetPower, names.set_power)
         self._set_target = clients(SetTarget, names.set_target)
         self._change_state = clients(ChangeState,
                                      lambda s: f'{names.section_node(s)}/change_state')
-        self._get_state = clients(GetState, lambda s: f'{names.section_node(s)}/get_state')
+        self._get_state = LazyClients(section_clients, GetState,
+                                      lambda s: f'{names.section_node(s)}/get_state')
         self._set_input = node.create_client(SetInputVector, names.SET_INPUT_VECTOR,
                                              callback_group=group)
         self._set_laser = node.create_client(SetBool, names.SET_LASER, callback_group=group)
@@ -107,6 +129,7 @@ class GraphClient(ComposedOperations):
         self.stop_requested: set[int] = set()   # ids of the goals a newer one preempts
         # Samples ahead of the chip a sweep's schedules start (learnt from the last calls).
         self._sweep_lead = SWEEP_LEAD_MIN
+        self._seen_ready: set[Any] = set()   # clients whose server was once available
 
     def attach(self, executor: Executor) -> None:
         """Use ``executor`` (the one spinning the node) to resolve and wake futures."""
@@ -153,8 +176,12 @@ class GraphClient(ComposedOperations):
         the time limit.
         """
         timeout = float(self.param('service_timeout_s'))
-        await self.until(client.service_is_ready, timeout,
-                         f'{what}: service {client.srv_name} not available')
+        if client not in self._seen_ready:
+            # Until a call times out: at 16x16 asking the graph before every call
+            # was most of a batch's time (a server gone since is what resends are for).
+            await self.until(client.service_is_ready, timeout,
+                             f'{what}: service {client.srv_name} not available')
+            self._seen_ready.add(client)
         attempts = CALL_ATTEMPTS if retry else 1
         for _ in range(attempts - 1):
             future = client.call_async(request)
@@ -167,6 +194,7 @@ class GraphClient(ComposedOperations):
             return await self._deadlines.future(client.call_async(request),
                                                 timeout / attempts, what)
         except TimeoutError:
+            self._seen_ready.discard(client)   # the next call waits for its server again
             tries = f' ({attempts} tries)' if attempts > 1 else ''
             raise TimeoutError(f'{what}: no answer within {timeout:g} s{tries}') from None
 

@@ -141,9 +141,13 @@ def test_the_sections_clients_live_on_a_participant_of_their_own(ros_context):
     monitor = MeshMonitor(structure, context=ros_context)
     sections = SectionClients()
     try:
-        GraphClient(node, structure, monitor, ReentrantCallbackGroup(), sections)
+        graph = GraphClient(node, structure, monitor, ReentrantCallbackGroup(), sections)
         assert sections.context is not ros_context
-        assert len(list(sections.clients)) == 4 * len(structure.all_section_ids)
+        # set_target and change_state up front; get_state and set_power when first used.
+        assert len(list(sections.clients)) == 2 * len(structure.all_section_ids)
+        section = structure.all_section_ids[0]
+        assert graph._set_power[section] is graph._set_power[section]
+        assert len(list(sections.clients)) == 2 * len(structure.all_section_ids) + 1
         assert len(list(node.clients)) == 3   # the chip's: input, laser, parameters
         assert not list(monitor.clients)
     finally:

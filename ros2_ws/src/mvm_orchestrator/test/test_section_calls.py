@@ -135,3 +135,66 @@ def test_a_refused_target_is_an_error_and_not_taken_as_given():
     with pytest.raises(OrchestratorError, match='b refused its target: out of range'):
         asyncio.run(graph.set_targets({'a': (0.3, 1), 'b': (1.5, 1)}))
     assert graph.targets == {}
+
+
+class Client:
+    """A service client stand-in: counts readiness checks; answers, or never does."""
+
+    srv_name = '/mesh/a/set_target'
+
+    def __init__(self) -> None:
+        self.ready_checks = 0
+        self.answer = True
+
+    def service_is_ready(self) -> bool:
+        self.ready_checks += 1
+        return True
+
+    def call_async(self, request):
+        future = asyncio.get_running_loop().create_future()
+        if self.answer:
+            future.set_result('answer')
+        return future
+
+    def remove_pending_request(self, future) -> None:
+        pass
+
+
+class Calls:
+    """What ``GraphClient._call`` uses: the time limit, ``until`` and the deadlines."""
+
+    _call = GraphClient._call
+
+    def __init__(self) -> None:
+        self._seen_ready: set = set()
+        self.logger = SimpleNamespace(warning=lambda text: None)
+        self._deadlines = SimpleNamespace(future=self._future)
+
+    def param(self, name: str) -> float:
+        return 0.03
+
+    async def until(self, predicate, timeout_s: float, what: str) -> None:
+        assert predicate(), what
+
+    @staticmethod
+    async def _future(future, timeout_s: float, what: str):
+        try:
+            return await asyncio.wait_for(future, timeout_s)
+        except asyncio.TimeoutError:
+            raise TimeoutError(what) from None
+
+
+def test_a_server_is_looked_for_once_until_a_call_to_it_times_out():
+    calls, client = Calls(), Client()
+
+    async def scenario():
+        for _ in range(3):
+            assert await calls._call(client, None, 'set_target of a') == 'answer'
+        assert client.ready_checks == 1
+        client.answer = False
+        with pytest.raises(TimeoutError, match=r'no answer within 0.03 s \(3 tries\)'):
+            await calls._call(client, None, 'set_target of a')
+        client.answer = True
+        await calls._call(client, None, 'set_target of a')
+        assert client.ready_checks == 2      # looked for again after the timeout
+    asyncio.run(scenario())
