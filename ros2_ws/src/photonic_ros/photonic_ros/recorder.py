@@ -48,6 +48,7 @@ from .runner import init, make_executor, spin_until_stopped, StopFlag
 
 _SPIN_SLICE_S = 0.1
 PROGRESS_PERIOD_S = 0.02
+PROGRESS_RESEND_S = 0.5
 # A graph pass over a 16x16 graph's endpoints took a third of the recorder's time:
 # while no new topic appears, the wait between passes doubles up to this.
 DISCOVERY_MAX_S = 8.0
@@ -111,7 +112,8 @@ class Recorder(Node):
     With ``progress_to``, every ``PROGRESS_PERIOD_S`` it publishes there (a
     rosgraph_msgs/Clock) the latest header stamp that every topic of
     ``progress_topics`` has reached in the bag, for a lockstep chip to wait on
-    (its ``recorder_window``). With ``participants`` (0: none) the
+    (its ``recorder_window``), when it grows and every ``PROGRESS_RESEND_S``
+    while it stands. With ``participants`` (0: none) the
     subscriptions go to that many participants of their own, the least
     loaded first (see the module docstring); their messages are written
     from their threads.
@@ -158,6 +160,7 @@ class Recorder(Node):
         self._latest: dict[str, int] = {}  # progress topic -> newest stamp written (ns)
         self._progress = set(progress_topics)
         self._progress_sent = -1
+        self._progress_sent_at = 0.0   # time.monotonic() of the last send
         self._stall: Optional[tuple[float, int]] = None  # (since, newest stamp then)
         self._progress_publisher = None
         if progress_to:
@@ -358,8 +361,11 @@ class Recorder(Node):
                 f'new for {now - self._stall[0]:.0f} s while the others went on: '
                 f'{", ".join(behind[:5])}{", ..." if len(behind) > 5 else ""}')
             self._stall = (now, newest)
-        if reached > self._progress_sent:
-            self._progress_sent = reached
+        # Sent again while it stands: best effort, a reader that matched after the
+        # last send would wait for it for good (a 4x4 chip stood at sample 20 for 120 s).
+        if reached > self._progress_sent or (
+                reached >= 0 and now - self._progress_sent_at >= PROGRESS_RESEND_S):
+            self._progress_sent, self._progress_sent_at = reached, now
             stamp = Time(nanoseconds=reached).to_msg()
             self._progress_publisher.publish(ClockMessage(clock=stamp))
 

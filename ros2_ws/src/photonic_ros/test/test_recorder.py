@@ -174,6 +174,10 @@ def test_recorder_publishes_when_all_progress_topics_are_in(ros_context, spin_un
         slow.publish(photocurrents(12))
         want = _stamp_of(photocurrents(12))  # older than /a's 29
         assert spin_until(executor, lambda: progress and progress[-1] == want, 10.0), progress
+        # Nothing new: the same progress again, for a reader that missed it.
+        sent = len(progress)
+        assert spin_until(executor, lambda: len(progress) > sent, 10.0)
+        assert set(progress[sent - 1:]) == {want}
     finally:
         recorder.close()
         executor.shutdown()
