@@ -49,6 +49,8 @@ from .runner import init, make_executor, spin_until_stopped, StopFlag
 _SPIN_SLICE_S = 0.1
 PROGRESS_PERIOD_S = 0.02
 PROGRESS_RESEND_S = 0.5
+# Inside the orchestrator's RECORDER_CLOSE_S (25 s), after which it kills the recorder.
+DRAIN_LIMIT_S = 20.0
 # A graph pass over a 16x16 graph's endpoints took a third of the recorder's time:
 # while no new topic appears, the wait between passes doubles up to this.
 DISCOVERY_MAX_S = 8.0
@@ -343,6 +345,11 @@ class Recorder(Node):
                 '(not published, or lost): the bag lacks them',
                 throttle_duration_sec=1.0)
 
+    def stop_progress(self) -> None:
+        """Publish no more progress (the bag is closing)."""
+        if self._progress_publisher is not None:
+            self._progress_timer.cancel()
+
     def _publish_progress(self) -> None:
         with self._write_lock:
             if self._writer.closed or not self._latest:
@@ -371,21 +378,25 @@ class Recorder(Node):
 
 
 def drain(executor: Any, recorder: Recorder, quiet_s: float = 0.5,
-          limit_s: float = 30.0) -> None:
+          limit_s: float = DRAIN_LIMIT_S) -> bool:
     """Write what the recorder's readers still hold: a lagging recorder loses nothing at exit.
 
-    Stops once a spin of ``quiet_s`` brings no message, or after ``limit_s``.
+    Its progress stops first: the recorder records it too, and a progress sent
+    again every ``PROGRESS_RESEND_S`` kept every spin busy until the limit.
+    Returns True once a spin of ``quiet_s`` brings no message, False after ``limit_s``.
     """
+    recorder.stop_progress()
     deadline = time.monotonic() + limit_s
     last = -1
     while time.monotonic() < deadline:
         count = sum(recorder.counts.values())
         if count == last:
-            return
+            return True
         last = count
         quiet = time.monotonic() + quiet_s
         while time.monotonic() < quiet:
             executor.spin_once(timeout_sec=0.05)
+    return False
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -446,7 +457,10 @@ def main(args: Optional[list[str]] = None) -> None:
         executor = make_executor('events')
         executor.add_node(recorder)
         spin_until_stopped(executor, None, _SPIN_SLICE_S, stop, until=parent_gone)
-        drain(executor, recorder)
+        if not drain(executor, recorder):
+            recorder.get_logger().warning(
+                f'messages still came after {DRAIN_LIMIT_S:g} s of draining: closing the bag '
+                'without what is still on its way')
     except BagError as error:
         print(f'recorder: error: {error}', file=sys.stderr, flush=True)
         sys.exit(2)

@@ -5,6 +5,7 @@ Recorder wrote, and a recovered bag is read the same way (STYLE.md 14).
 """
 
 import os
+import re
 import select
 import signal
 import subprocess
@@ -191,21 +192,37 @@ def _stamp_of(message):
 
 def test_recorder_process_writes_everything_published_before_its_sigint(ros_context,
                                                                         spin_until, tmp_path):
-    """``python -m photonic_ros.recorder``: SIGINT drains the readers, then closes the bag."""
+    """``python -m photonic_ros.recorder``: SIGINT drains the readers, then closes the bag.
+
+    It also records its own progress, as the orchestrator's recorder does:
+    progress sent again while it stands must not keep the drain busy.
+    """
     count = 2000
     source = Node('bag_process_source', context=ros_context)
     publisher = source.create_publisher(Photocurrents, '/bag_process/p', qos.LOCKSTEP)
+    progress = []
+    source.create_subscription(Clock, '/bag_process/recorded',
+                               lambda m: progress.append(m.clock), qos.NEWEST)
     executor = make_executor('events', ros_context)
     executor.add_node(source)
     directory = tmp_path / 'process'
     process = subprocess.Popen(
         [sys.executable, '-m', 'photonic_ros.recorder', str(directory), '--topics',
-         '/bag_process/p', '--node-name', 'bag_process_recorder'],
+         '/bag_process/p', '/bag_process/recorded', '--node-name', 'bag_process_recorder',
+         '--progress-topics', '/bag_process/p', '--progress-to', '/bag_process/recorded'],
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
         assert spin_until(executor, lambda: publisher.get_subscription_count() == 1, 30.0)
         for sample in range(count):  # as fast as Python publishes: the recorder lags
             publisher.publish(photocurrents(sample))
+        want = _stamp_of(photocurrents(count - 1))
+        assert spin_until(executor, lambda: progress and _clock_ns(progress[-1]) == want, 30.0)
+        # The recorder reads its progress too; then one more send while it stands.
+        assert spin_until(executor,
+                          lambda: source.count_subscribers('/bag_process/recorded') == 2, 30.0)
+        sent = len(progress)
+        assert spin_until(executor, lambda: len(progress) > sent, 10.0)
+        interrupted_ns = time.time_ns()
         process.send_signal(signal.SIGINT)
         output, _ = process.communicate(timeout=60.0)
     finally:
@@ -215,10 +232,19 @@ def test_recorder_process_writes_everything_published_before_its_sigint(ros_cont
         executor.shutdown()
         source.destroy_node()
     assert process.returncode == 0, output
-    assert f'closed {directory}: {count} messages on 1 topics' in output
+    assert 'draining' not in output   # it was quiet before the drain's limit
+    assert re.search(rf'closed {directory}: \d+ messages on 2 topics', output), output
     messages, counts = rosbags_messages(directory)
-    assert counts == {'/bag_process/p': count}
-    assert [m.sample for _, _, m in messages] == list(range(count))
+    assert counts['/bag_process/p'] == count and counts['/bag_process/recorded'] >= 1
+    # No progress while it drains (it went on every 0.5 s for the drain's 30 s).
+    late = [t for topic, t, _ in messages if topic == '/bag_process/recorded'
+            and t > interrupted_ns]
+    assert len(late) <= 1, late
+    assert [m.sample for t, _, m in messages if t == '/bag_process/p'] == list(range(count))
+
+
+def _clock_ns(clock):
+    return clock.sec * 10 ** 9 + clock.nanosec
 
 
 def test_recorder_process_refuses_an_existing_directory(tmp_path):
