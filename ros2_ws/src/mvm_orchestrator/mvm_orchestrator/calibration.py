@@ -47,6 +47,10 @@ if TYPE_CHECKING:
 SCREEN_PASSES = 4
 SCREEN_ROUNDS = 4
 SCREEN_TOLERANCE_RAD = 5e-3
+# No relock of the mesh after a screen heater moved this little: its heat moves
+# the last column by 4 mrad at the paper profile's 2 % crosstalk (20 at 10 %),
+# less than two relocks land apart (the receivers read 15-20 mrad apart, N = 16).
+SCREEN_HEAT_RAD = 0.2
 
 
 @dataclass(frozen=True)
@@ -160,12 +164,13 @@ async def lock_screen(graph: GraphClient, unitary: np.ndarray, plan: Programming
 
 
 async def _lock_screen_here(graph: GraphClient, screen: ScreenSetting, offsets: np.ndarray,
-                            goal: Any) -> None:
+                            goal: Any) -> np.ndarray:
     """Lock the screen's loops on the input applied; passes correct the ratio's bend.
 
     The loops lock the receivers' ``g+ / (g+ + g-)``, which receiver
     imbalance bends against Eq. 4's atan2: each pass moves the wanted phase
     by the residual Eq. 4 reports, until it is within ``SCREEN_TOLERANCE_RAD``.
+    Returns the last pass's residual (wanted minus read).
     """
     timeout = float(graph.param('lock_timeout_s'))
     average = int(graph.param('average_samples'))
@@ -180,6 +185,7 @@ async def _lock_screen_here(graph: GraphClient, screen: ScreenSetting, offsets: 
             break
         wanted = wanted + residual
     await graph.set_active(graph.screen, False)
+    return residual
 
 
 async def _read_screen(graph: GraphClient, screen: ScreenSetting, offsets: np.ndarray,
@@ -195,9 +201,11 @@ async def relock(graph: GraphClient, plan: ProgrammingPlan,
                  offsets: np.ndarray, goal: Any = None) -> ScreenSetting | None:
     """Lock the mesh (``acquisition.lock_mesh``), then the screen on its own input, in rounds.
 
-    Each holds while the other locks; a round ends when the receivers still
-    read the screen's phases within ``SCREEN_TOLERANCE_RAD`` after the mesh
-    locked (the screen's heat moves the last columns a little each time).
+    Each holds while the other locks. The rounds end when the receivers read
+    the screen's phases within ``SCREEN_TOLERANCE_RAD`` after the mesh
+    locked, or on a screen lock that moved no heater by more than
+    ``SCREEN_HEAT_RAD`` (at N = 16 the receivers read 15-20 mrad off after
+    every relock, and four rounds never ended within tolerance).
     Leaves the mesh on the calibration vector (locked, or held after the
     columns) and the screen held.
     """
@@ -206,22 +214,25 @@ async def relock(graph: GraphClient, plan: ProgrammingPlan,
     if screen is None:
         return None
     average = int(graph.param('average_samples'))
-    for round_ in range(SCREEN_ROUNDS + 1):
+    for rounds in range(SCREEN_ROUNDS + 1):
         await graph.set_active(graph.mesh_sections, False)
         await graph.set_input_vector(screen.vector)
         residual = await _read_screen(graph, screen, offsets, average, goal)
-        settled = np.max(np.abs(residual)) <= SCREEN_TOLERANCE_RAD
-        if settled or round_ == SCREEN_ROUNDS:
+        if np.max(np.abs(residual)) <= SCREEN_TOLERANCE_RAD or rounds == SCREEN_ROUNDS:
             break
-        await _lock_screen_here(graph, screen, offsets, goal)
+        # Heater out_r<m+1>_delta moves output m + 1 against output 0: chi_0 .. chi_m.
+        move = np.max(np.abs(np.cumsum(residual)))
+        residual = await _lock_screen_here(graph, screen, offsets, goal)
+        if move <= SCREEN_HEAT_RAD:
+            rounds += 1
+            break
         await lock_mesh(graph, plan, columns, timeout, goal)
     await _back_on_calibration(graph, plan, columns, timeout, goal)
-    if settled:
-        return screen
-    off = 1e3 * np.max(np.abs(wrap_phase(screen.goal_chi - screen.chi)))
-    graph.logger.warning(f'the output screen and the mesh did not settle together in '
-                         f'{SCREEN_ROUNDS} rounds: the receivers read up to {off:.1f} mrad '
-                         "off the screen's phases after the last")
+    off = np.max(np.abs(residual))
+    if off > SCREEN_TOLERANCE_RAD:
+        graph.logger.warning(f'the output screen and the mesh did not settle together in '
+                             f'{rounds} round{"s" * (rounds != 1)}: the receivers read up to {1e3 * off:.1f} '
+                             "mrad off the screen's phases after the last")
     return screen
 
 

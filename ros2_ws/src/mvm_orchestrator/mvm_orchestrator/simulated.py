@@ -13,6 +13,7 @@ in seconds, for tests and for benchmarks over many seeds.
 from __future__ import annotations
 
 import asyncio
+import logging
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
 from types import SimpleNamespace
@@ -117,7 +118,7 @@ class SimulatedGraph(ComposedOperations):
         self.targets: dict[str, tuple[float, int]] = {}
         self.changed_at = -1
         self.receiver_fit: ReceiverFit | None = None
-        self.logger = SimpleNamespace(info=lambda text: None, warning=lambda text: None)
+        self.logger = logging.getLogger(__name__)   # warnings reach stderr, as a node's
         self._params = {name: default for name, default, _ in parameter_table()}
         self._params.update(parameters or {})
         outputs, receivers = self.structure.reading_indices()
