@@ -218,6 +218,9 @@ class MeshMonitor(Node):
             if self._recent and sample <= self._recent[-1][0]:
                 self._recent.clear()   # the chip started again: those were another run's
             self._recent.append((sample, laser_on, currents, rx, every))
+            # Given up (a sweep sent again, a reading past its deadline): nothing more to take.
+            self._collections = [c for c in self._collections if not c.future.cancelled()]
+            self._windows = [w for w in self._windows if not w.future.cancelled()]
             for collection in list(self._collections):
                 if self._add(collection, sample, laser_on, currents, rx, every):
                     self._collections.remove(collection)

@@ -88,6 +88,12 @@ def test_a_record_keeps_the_lit_samples_of_its_window_and_ends_at_its_last(ros_c
     ids, currents = record.result()   # sample 8 was lost: 9 ends the window
     assert ids.tolist() == [5, 7]     # 4 before it, 6 dark, 9 after it
     assert currents.shape == (2, structure.n_transparent) and currents[:, 0].tolist() == [5, 7]
+    # Given up (a sweep sent again): the next sample drops it, with a cancelled collection.
+    given_up, collection = monitor.record(10, 900, executor), monitor.collect(5, 9, executor)
+    given_up.cancel()
+    collection.cancel()
+    monitor._on_photocurrents(Photocurrents(sample=10, laser_on=True, currents_a=[10.0] * n))
+    assert monitor._windows == [] and monitor._collections == []
     executor.shutdown()
     monitor.destroy_node()
 
