@@ -30,7 +30,8 @@ def parameter_table() -> list[tuple[str, Any, Any]]:
             'Wall-clock limit for one service call of the graph (s).',
             float_range=(0.1, 600.0))),
         ('settle_samples', 20, descriptor(
-            'Samples waited after an input change before readings are averaged.',
+            'Samples waited after an input change before readings are averaged (the paper '
+            "chip's psi loop; a mesh chip's modulators need none).",
             int_range=(0, 100000))),
         ('average_samples', 100, descriptor('Samples averaged per product reading.',
                                             int_range=(1, 100000))),

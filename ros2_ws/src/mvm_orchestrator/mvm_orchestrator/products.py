@@ -33,7 +33,10 @@ async def multiply(graph: GraphClient, programmed: Programmed, vector: np.ndarra
         programmed.locked_sample = graph.monitor.latest_sample
     await graph.set_active(graph.mesh_sections + graph.screen, False)
     applied, first = await graph.set_input_vector(vector)
-    settle = max(1, int(graph.param('settle_samples')))
+    # Modulators apply an input at once, as the verify step's probes read it;
+    # the paper chip's psi loop locks to it first.
+    settle = 1 if graph.structure.input_stage == 'modulators' else \
+        max(1, int(graph.param('settle_samples')))
     reading = await graph.samples(average, after=first + settle - 1)
     ratios, chi = graph.measure(reading)
     result = product_result(programmed.unitary, applied, ratios,
