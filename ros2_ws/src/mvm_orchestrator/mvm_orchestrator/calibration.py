@@ -230,9 +230,10 @@ async def relock(graph: GraphClient, plan: ProgrammingPlan,
     await _back_on_calibration(graph, plan, columns, timeout, goal)
     off = np.max(np.abs(residual))
     if off > SCREEN_TOLERANCE_RAD:
-        graph.logger.warning(f'the output screen and the mesh did not settle together in '
-                             f'{rounds} round{"s" * (rounds != 1)}: the receivers read up to {1e3 * off:.1f} '
-                             "mrad off the screen's phases after the last")
+        graph.logger.warning(
+            f'the output screen and the mesh did not settle together in {rounds} '
+            f'round{"s" * (rounds != 1)}: the receivers read up to {1e3 * off:.1f} mrad off '
+            "the screen's phases after the last")
     return screen
 
 
