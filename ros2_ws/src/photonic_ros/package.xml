@@ -13,6 +13,8 @@
   <exec_depend>photonic_interfaces</exec_depend>
   <exec_depend>photonic_mesh</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
+  <exec_depend>rosgraph_msgs</exec_depend>
+  <exec_depend>std_msgs</exec_depend>
   <exec_depend>ament_index_python</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
 

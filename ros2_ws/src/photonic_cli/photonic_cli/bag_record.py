@@ -38,7 +38,7 @@ def run_record(args: argparse.Namespace, stop_event: Optional[threading.Event] =
     if directory.exists() or directory.is_symlink():
         return fail('record', f'{directory} already exists: a bag is always written to a new '
                     'directory, nothing is overwritten')
-    from photonic_ros.recorder import drain, Recorder
+    from photonic_ros.recorder import drain, DRAIN_WARNING, Recorder
     from photonic_ros.runner import make_executor, spin_until_stopped
 
     context = start_rclpy()
@@ -57,7 +57,9 @@ def run_record(args: argparse.Namespace, stop_event: Optional[threading.Event] =
             end = math.inf if args.duration is None else time.monotonic() + args.duration
             spin_until_stopped(executor, context, SPIN_SLICE_S,
                                until=lambda: stop.stopped or time.monotonic() >= end)
-            drain(executor, recorder)
+            if not drain(executor, recorder):
+                print(f'photonic bag record: warning: {DRAIN_WARNING}', file=sys.stderr,
+                      flush=True)
     except (BagError, OSError) as error:
         code = fail('record', error)
     finally:

@@ -38,6 +38,7 @@ from rclpy.signals import SignalHandlerOptions
 from rclpy.time import Time
 from rclpy.utilities import remove_ros_args
 from rosgraph_msgs.msg import Clock as ClockMessage
+from std_msgs.msg import UInt64
 
 from .bag import BagError, BagWriter, DEFAULT_CHUNK_SIZE, DEFAULT_FLUSH_PERIOD_S, message_class
 from .bag.gaps import SampleGaps
@@ -55,8 +56,15 @@ DRAIN_LIMIT_S = 20.0
 # while no new topic appears, the wait between passes doubles up to this.
 DISCOVERY_MAX_S = 8.0
 STALL_WARNING_S = 10.0
+# The drain's marker goes out this long after the stop, behind what was then in flight.
+MARK_AFTER_S = 0.05
+DRAIN_WARNING = (f'the readers had not caught up after {DRAIN_LIMIT_S:g} s of draining: '
+                 'closing the bag without what is still on its way')
 # Topics per participant of a spread recorder (see the module docstring): 121 kept up.
 READERS_PER_PARTICIPANT = 128
+_MARKER_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                         reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.VOLATILE)
 
 
 def _is_hidden(topic: str) -> bool:
@@ -150,6 +158,17 @@ class Recorder(Node):
             self._readers = [_Readers(f'{node_name}_{k + 1}', self.get_namespace())
                              for k in range(participants)]
         self._owner: dict[str, Node] = {}   # topic -> the node of its subscription
+        # Per participant (node name): [the newest drain marker it took, wall time (ns) of
+        # its last message], for drain() to tell one that caught up from one with a backlog.
+        self._marker_topic = f'/_drain{self.get_fully_qualified_name()}'
+        self._marker_publisher = self.create_publisher(UInt64, self._marker_topic, _MARKER_QOS)
+        self._marker = 0
+        self._heard: dict[str, list[int]] = {}
+        for node in [self] + [r.node for r in self._readers]:
+            heard = self._heard[node.get_name()] = [0, time.time_ns()]
+            node.create_subscription(UInt64, self._marker_topic,
+                                     lambda message, heard=heard: heard.__setitem__(
+                                         0, message.data), _MARKER_QOS)
         self._skipped: set[str] = set()
         self.gaps = SampleGaps()  # per-sample topics: a lost message is said, not silent
         self.get_logger().info(f'recording to {self._writer.directory}')
@@ -226,7 +245,7 @@ class Recorder(Node):
             self._writer.flush_if_due()
 
     def _wants(self, topic: str) -> bool:
-        if topic in self._recording or topic in self._skipped:
+        if topic in self._recording or topic in self._skipped or topic == self._marker_topic:
             return False
         if self._wanted is not None:
             return topic in self._wanted
@@ -312,10 +331,11 @@ class Recorder(Node):
         counted = self.gaps.watch(topic, type_name)
         owner = self._reader_node()
         self._owner[topic] = owner
+        heard = self._heard[owner.get_name()]
         self._recording[topic] = owner.create_subscription(
             cls, topic,
-            lambda data, topic=topic, stamped=stamped, counted=counted:
-            self._on_message(topic, data, stamped, counted),
+            lambda data, topic=topic, stamped=stamped, counted=counted, heard=heard:
+            self._on_message(topic, data, heard, stamped, counted),
             qos, raw=True)
         self.get_logger().info(f'recording {topic} ({type_name})')
         return True
@@ -327,13 +347,15 @@ class Recorder(Node):
         owners = list(self._owner.values())
         return min((r.node for r in self._readers), key=owners.count)
 
-    def _on_message(self, topic: str, data: bytes, stamped: bool, counted: bool) -> None:
+    def _on_message(self, topic: str, data: bytes, heard: list[int], stamped: bool,
+                    counted: bool) -> None:
         received = time.time_ns()
         stamp = header_stamp_ns(data) if stamped else None
         sample = header_sample(data) if counted else None
         with self._write_lock:
             if self._writer.closed:
                 return
+            heard[1] = received
             self._writer.write_serialized(topic, data, received,
                                           received if stamp is None else stamp)
             if stamp is not None and topic in self._progress:
@@ -344,6 +366,24 @@ class Recorder(Node):
                 f'{topic}: samples {gap[0] + 1}..{gap[1] - 1} never reached the recorder '
                 '(not published, or lost): the bag lacks them',
                 throttle_duration_sec=1.0)
+
+    def mark(self) -> None:
+        """Send a new drain marker to every participant (see ``caught_up``)."""
+        self._marker += 1
+        self._marker_publisher.publish(UInt64(data=self._marker))
+
+    def caught_up(self, quiet_s: float, since_ns: int) -> bool:
+        """Return whether every participant has taken what reached it before the last ``mark``.
+
+        A participant has when it took that marker (each takes its messages in
+        the order they reached it), or when it took no message for ``quiet_s``
+        since ``since_ns`` (nothing waits; also one whose marker reader never
+        matched).
+        """
+        now = time.time_ns()
+        with self._write_lock:
+            return all(marker == self._marker or now - max(taken, since_ns) >= quiet_s * 1e9
+                       for marker, taken in self._heard.values())
 
     def stop_progress(self) -> None:
         """Publish no more progress (the bag is closing)."""
@@ -383,19 +423,24 @@ def drain(executor: Any, recorder: Recorder, quiet_s: float = 0.5,
 
     Its progress stops first: the recorder records it too, and a progress sent
     again every ``PROGRESS_RESEND_S`` kept every spin busy until the limit.
-    Returns True once a spin of ``quiet_s`` brings no message, False after ``limit_s``.
+    Returns True, after ``quiet_s`` at least, once the recorder has caught up
+    with what was sent before the call (``Recorder.caught_up``: a live graph
+    goes on sending, so waiting for quiet took the whole limit), False after
+    ``limit_s``.
     """
     recorder.stop_progress()
-    deadline = time.monotonic() + limit_s
-    last = -1
-    while time.monotonic() < deadline:
-        count = sum(recorder.counts.values())
-        if count == last:
+    since_ns, start = time.time_ns(), time.monotonic()
+    marked = False
+    while time.monotonic() < start + limit_s:
+        executor.spin_once(timeout_sec=0.05)
+        now = time.monotonic()
+        if not marked and now >= start + MARK_AFTER_S:
+            recorder.mark()
+            marked = True
+        # At least quiet_s, as before: a reader that matched just before the stop
+        # may still get the latched messages its marker does not wait for.
+        if now >= start + quiet_s and recorder.caught_up(quiet_s, since_ns):
             return True
-        last = count
-        quiet = time.monotonic() + quiet_s
-        while time.monotonic() < quiet:
-            executor.spin_once(timeout_sec=0.05)
     return False
 
 
@@ -458,9 +503,7 @@ def main(args: Optional[list[str]] = None) -> None:
         executor.add_node(recorder)
         spin_until_stopped(executor, None, _SPIN_SLICE_S, stop, until=parent_gone)
         if not drain(executor, recorder):
-            recorder.get_logger().warning(
-                f'messages still came after {DRAIN_LIMIT_S:g} s of draining: closing the bag '
-                'without what is still on its way')
+            recorder.get_logger().warning(DRAIN_WARNING)
     except BagError as error:
         print(f'recorder: error: {error}', file=sys.stderr, flush=True)
         sys.exit(2)

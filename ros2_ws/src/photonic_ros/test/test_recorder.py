@@ -10,6 +10,7 @@ import select
 import signal
 import subprocess
 import sys
+import threading
 import time
 import warnings
 
@@ -243,6 +244,65 @@ def test_recorder_process_writes_everything_published_before_its_sigint(ros_cont
     assert [m.sample for t, _, m in messages if t == '/bag_process/p'] == list(range(count))
 
 
+@pytest.mark.parametrize('participants', ['0', '2'], ids=['own_node', 'spread'])
+def test_recorder_process_stops_on_catching_up_while_its_topic_goes_on(ros_context, spin_until,
+                                                                       tmp_path, participants):
+    """SIGINT on a lagging recorder of a live graph: it catches up, then closes at once.
+
+    The topic goes on after the signal, so the drain never sees quiet: it ends once
+    the recorder takes a message sent after the signal, not at its 20 s limit, and
+    the bag still has every message sent before it.
+    """
+    burst = 2000
+    source = Node('bag_live_source', context=ros_context)
+    # A history deeper than the burst: the reader's side may match the writer after the
+    # burst has begun, and the writer then sends it what it still holds.
+    deep = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=20 * burst,
+                      reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.VOLATILE)
+    publisher = source.create_publisher(Photocurrents, '/bag_live/p', deep)
+    executor = make_executor('events', ros_context)
+    executor.add_node(source)
+    directory = tmp_path / 'live'
+    process = subprocess.Popen(
+        [sys.executable, '-m', 'photonic_ros.recorder', str(directory), '--topics',
+         '/bag_live/p', '--node-name', 'bag_live_recorder', '--participants', participants],
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    stopped = threading.Event()
+    sent = [0]
+
+    def live():   # the graph going on, ~500 messages a second, through the drain
+        while not stopped.wait(0.002):
+            publisher.publish(photocurrents(sent[0]))
+            sent[0] += 1
+
+    thread = threading.Thread(target=live)
+    try:
+        assert spin_until(executor, lambda: publisher.get_subscription_count() == 1, 30.0)
+        for sample in range(burst):  # as fast as Python publishes: the recorder lags
+            publisher.publish(photocurrents(sample))
+        sent[0] = burst
+        thread.start()
+        process.send_signal(signal.SIGINT)
+        before = sent[0]
+        output, _ = process.communicate(timeout=60.0)
+    finally:
+        stopped.set()
+        if thread.is_alive():
+            thread.join(timeout=10.0)
+        if process.poll() is None:
+            process.kill()
+            process.communicate(timeout=10.0)
+        executor.shutdown()
+        source.destroy_node()
+    assert process.returncode == 0, output
+    assert recorder_module.DRAIN_WARNING not in output, output
+    samples = [m.sample for t, _, m in rosbags_messages(directory)[0] if t == '/bag_live/p']
+    assert samples[:before] == list(range(before)), 'a message sent before the signal is missing'
+    assert samples == list(range(len(samples)))
+    assert len(samples) < sent[0], 'it recorded until the publisher stopped, not until caught up'
+
+
 def _clock_ns(clock):
     return clock.sec * 10 ** 9 + clock.nanosec
 
@@ -303,6 +363,7 @@ def test_recorder_process_closes_its_bag_when_its_parent_is_gone(tmp_path):
 
 WRITER_CHILD = """
 import sys
+import threading
 import time
 from photonic_interfaces.msg import Photocurrents
 from photonic_ros import qos
