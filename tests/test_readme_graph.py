@@ -1,8 +1,8 @@
 """The README's tables of the graph's endpoints against a running 4x4 graph with its orchestrator.
 
 Every topic and service the chip and the controllers offer (ROS's own
-parameter, lifecycle and logging endpoints aside) must be a row of the
-table under "## The ROS 2 graph", with its type, and every row must be in
+parameter, lifecycle and logging endpoints and hidden names aside) must be
+a row of the table under "## The ROS 2 graph", with its type, and every row must be in
 the graph; the orchestrator's topics, services and action likewise in the
 table under "## The orchestrator": the tables are checked against the code,
 not kept by hand alone.
@@ -68,8 +68,10 @@ def _settled_endpoints(node) -> set[tuple[str, str, bool]]:
     def found() -> set[tuple[str, str, bool]]:
         topics = {(n, _short(t[0]), False) for n, t in node.get_topic_names_and_types()}
         services = {(n, _short(t[0]), True) for n, t in node.get_service_names_and_types()}
+        # Hidden names (a part starting with _, as the recorder's drain marker) are
+        # not the interface: ros2 topic list leaves them out too.
         return {e for e in topics | services
-                if not ROS_OWN.search(e[0]) and '/_action/' not in e[0]}
+                if not ROS_OWN.search(e[0]) and '/_' not in e[0]}
 
     deadline = time.monotonic() + 120
     last, since = found(), time.monotonic()

@@ -191,6 +191,15 @@ def _stamp_of(message):
     return message.header.stamp.sec * 10 ** 9 + message.header.stamp.nanosec
 
 
+def _end(process, executor, source):
+    """Kill the recorder process if it is still running; end the test's node."""
+    if process.poll() is None:
+        process.kill()
+        process.communicate(timeout=10.0)
+    executor.shutdown()
+    source.destroy_node()
+
+
 def test_recorder_process_writes_everything_published_before_its_sigint(ros_context,
                                                                         spin_until, tmp_path):
     """``python -m photonic_ros.recorder``: SIGINT drains the readers, then closes the bag.
@@ -227,17 +236,13 @@ def test_recorder_process_writes_everything_published_before_its_sigint(ros_cont
         process.send_signal(signal.SIGINT)
         output, _ = process.communicate(timeout=60.0)
     finally:
-        if process.poll() is None:
-            process.kill()
-            process.communicate(timeout=10.0)
-        executor.shutdown()
-        source.destroy_node()
+        _end(process, executor, source)
     assert process.returncode == 0, output
     assert 'draining' not in output   # it was quiet before the drain's limit
     assert re.search(rf'closed {directory}: \d+ messages on 2 topics', output), output
     messages, counts = rosbags_messages(directory)
     assert counts['/bag_process/p'] == count and counts['/bag_process/recorded'] >= 1
-    # No progress while it drains (it went on every 0.5 s for the drain's 30 s).
+    # No progress while it drains (it went on every 0.5 s until the drain's limit).
     late = [t for topic, t, _ in messages if topic == '/bag_process/recorded'
             and t > interrupted_ns]
     assert len(late) <= 1, late
@@ -290,11 +295,7 @@ def test_recorder_process_stops_on_catching_up_while_its_topic_goes_on(ros_conte
         stopped.set()
         if thread.is_alive():
             thread.join(timeout=10.0)
-        if process.poll() is None:
-            process.kill()
-            process.communicate(timeout=10.0)
-        executor.shutdown()
-        source.destroy_node()
+        _end(process, executor, source)
     assert process.returncode == 0, output
     assert recorder_module.DRAIN_WARNING not in output, output
     samples = [m.sample for t, _, m in rosbags_messages(directory)[0] if t == '/bag_live/p']
