@@ -188,7 +188,7 @@ def test_recorder_publishes_when_all_progress_topics_are_in(ros_context, spin_un
 
 
 def _stamp_of(message):
-    return message.header.stamp.sec * 10 ** 9 + message.header.stamp.nanosec
+    return _clock_ns(message.header.stamp)
 
 
 def _end(process, executor, source):
@@ -255,8 +255,8 @@ def test_recorder_process_stops_on_catching_up_while_its_topic_goes_on(ros_conte
     """SIGINT on a lagging recorder of a live graph: it catches up, then closes at once.
 
     The topic goes on after the signal, so the drain never sees quiet: it ends once
-    the recorder takes a message sent after the signal, not at its 20 s limit, and
-    the bag still has every message sent before it.
+    each participant has taken the drain's marker, not at its 20 s limit, and the
+    bag still has every message sent before the signal.
     """
     burst = 2000
     source = Node('bag_live_source', context=ros_context)
